@@ -898,3 +898,81 @@ def test_position_replay_caption_names_the_replay(tmp_path, mode, caption):
                                   "delta": 1e-3})
     (_, text), = _figures(diag, tmp_path)
     assert text.startswith(caption)
+
+
+def _iso_rows(t, cols, start, empty_first=False):
+    """Servo-telemetry style rows: ISO 8601 stamps, the positions; the first row may have
+    only its stamp (a bus logger's row before the first reply)."""
+    from datetime import timedelta
+    rows = ["timestamp,pos a,pos b,pos c"]
+    for k, tk in enumerate(t.tolist()):
+        stamp = (start + timedelta(microseconds=round(tk * 1e6))).isoformat()
+        vals = [repr(float(cols[f"q{i + 1}"][k])) for i in range(3)]
+        if empty_first and k == 0:
+            vals = ["", "", ""]
+        rows.append(",".join([stamp.replace("+00:00", "Z")] + vals))
+    return "\n".join(rows) + "\n"
+
+
+@pytest.mark.parametrize("zone", ["utc", "offset", "naive"])
+def test_iso8601_time_column(tmp_path, zone):
+    from datetime import datetime, timedelta, timezone
+    t, cols = _good()
+    tz = {"utc": timezone.utc, "offset": timezone(timedelta(hours=2)), "naive": None}[zone]
+    start = datetime(2025, 11, 9, 9, 27, 3, 748000, tzinfo=tz)
+    (tmp_path / "tele.csv").write_text(_iso_rows(t, cols, start))
+    d = _prr({"format": "csv_mapped", "columns": {
+        "t": {"name": "timestamp", "unit": "iso8601"},
+        "q1": "pos a", "q2": "pos b", "q3": "pos c"}})
+    log = read_log(tmp_path / "tele.csv", d)
+    # seconds after the first stamp, to the microsecond of the text
+    _assert_same_log(log, t - t[0], cols)
+    assert log.metadata["t0_timestamp"].startswith("2025-11-09T09:27:03.748")
+
+
+def test_empty_cells_are_named_or_skipped(tmp_path):
+    from datetime import datetime, timezone
+    t, cols = _good()
+    start = datetime(2025, 11, 9, 9, 27, 3, tzinfo=timezone.utc)
+    (tmp_path / "tele.csv").write_text(_iso_rows(t, cols, start, empty_first=True))
+    columns = {"t": {"name": "timestamp", "unit": "iso8601"},
+               "q1": "pos a", "q2": "pos b", "q3": "pos c"}
+    d = _prr({"format": "csv_mapped", "columns": columns})
+    with pytest.raises(UserError, match=r"tele.csv: column 'q1' \('pos a'\), line 2: empty "
+                                        r"cell \(1 in this column\); expected a value, or "
+                                        r"log.empty = \"skip\""):
+        read_log(tmp_path / "tele.csv", d)
+    d = _prr({"format": "csv_mapped", "empty": "skip", "columns": columns})
+    log = read_log(tmp_path / "tele.csv", d)
+    assert log.n_samples == len(t) - 1
+    keep = {c: v[1:] for c, v in cols.items()}
+    _assert_same_log(log, t[1:] - t[0], keep)
+    assert log.metadata["empty_samples_skipped"] == "1"
+
+
+@pytest.mark.parametrize("cell, match", [
+    ("09/11/2025 09:27", r"line 5, column 'timestamp': expected an ISO 8601 date-time "
+                         r"\(2025-11-09T09:27:03.748Z\), found '09/11/2025 09:27'"),
+    ("", r"column 't' \('timestamp'\), line 5: empty cell"),
+])
+def test_bad_date_cells_are_named(tmp_path, cell, match):
+    from datetime import datetime, timezone
+    t, cols = _good()
+    text = _iso_rows(t, cols, datetime(2025, 1, 1, tzinfo=timezone.utc)).splitlines()
+    text[4] = ",".join([cell] + text[4].split(",")[1:])
+    (tmp_path / "tele.csv").write_text("\n".join(text) + "\n")
+    d = _prr({"format": "csv_mapped", "columns": {
+        "t": {"name": "timestamp", "unit": "iso8601"},
+        "q1": "pos a", "q2": "pos b", "q3": "pos c"}})
+    with pytest.raises(UserError, match=match):
+        read_log(tmp_path / "tele.csv", d)
+
+
+def test_iso8601_is_only_for_text_time():
+    from toolbox.diagnose.log import log_table
+    with pytest.raises(DesignError, match=r"log.columns.q1.unit"):
+        log_table(_prr({"format": "csv_mapped", "columns": {
+            "t": "time", "q1": {"name": "a", "unit": "iso8601"}, "q2": "b", "q3": "c"}}))
+    with pytest.raises(DesignError, match=r"log.empty: expected one of \['error', 'skip'\]"):
+        log_table(_prr({"format": "csv_mapped", "empty": "drop", "columns": {
+            "t": "time", "q1": "a", "q2": "b", "q3": "c"}}))

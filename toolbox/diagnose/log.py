@@ -236,7 +236,7 @@ def _finite(path, where, v, expected="a finite number"):
 # ----------------------------------------------------------------------------- log table
 #: unit name -> factor to SI, per kind of column; "counts" is the column's own resolution
 UNITS = {
-    "t": {"s": 1.0, "ms": 1e-3, "us": 1e-6},
+    "t": {"s": 1.0, "ms": 1e-3, "us": 1e-6, "iso8601": 1.0},
     "revolute": {"rad": 1.0, "deg": math.pi / 180, "counts": None},
     "prismatic": {"m": 1.0, "mm": 1e-3, "um": 1e-6, "counts": None},
     "revolute_v": {"rad/s": 1.0, "deg/s": math.pi / 180, "counts/s": None},
@@ -246,6 +246,9 @@ UNITS = {
 }
 _SPEC_KEYS = ("name", "column", "row", "stride", "file", "scale", "offset", "unit")
 _DELIMITERS = ("auto", ",", ";", "tab", "whitespace")
+#: what a sample with an empty cell in a mapped text column gets: an error naming the line,
+#: or left out (bus telemetry often logs a row before every field has a value)
+EMPTY_CELLS = ("error", "skip")
 
 
 @dataclass(frozen=True)
@@ -265,6 +268,7 @@ class ColumnSpec:
     scale: float = 1.0
     offset: float = 0.0
     factor: float = 1.0
+    date: bool = False                  # ISO 8601 text, read as seconds after the first row
 
     def describe(self):
         """The source as a user wrote it, for messages (``'data' column 3``)."""
@@ -293,6 +297,7 @@ class LogTable:
     delimiter: str = "auto"
     header: object = "auto"
     columns: dict = field(default_factory=dict)   # canonical -> ColumnSpec
+    empty: str = "error"                # a sample with an empty mapped cell: error | skip
 
 
 def log_table(design):
@@ -311,7 +316,7 @@ def log_table(design):
     path = design.path
     if not isinstance(raw, dict):
         raise DesignError(path, "log", f"expected a table, found {type(raw).__name__}")
-    known = {"format", "raw", "start_s", "stop_s", "delimiter", "header", "columns"}
+    known = {"format", "raw", "start_s", "stop_s", "delimiter", "header", "columns", "empty"}
     for k in raw:
         if k not in known:
             raise DesignError(path, f"log.{k}", f"unknown key; expected one of {sorted(known)}")
@@ -329,6 +334,10 @@ def log_table(design):
     if header != "auto" and not isinstance(header, bool):
         raise DesignError(path, "log.header", f"expected true, false or \"auto\", found "
                           f"{header!r}")
+    empty = raw.get("empty", "error")
+    if empty not in EMPTY_CELLS:
+        raise DesignError(path, "log.empty", f"expected one of {list(EMPTY_CELLS)}, found "
+                          f"{empty!r}")
     window = {}
     for k in ("start_s", "stop_s"):
         v = raw.get(k)
@@ -345,7 +354,7 @@ def log_table(design):
         raise DesignError(path, "log.columns.t", f"format {fmt!r} needs a column map with "
                           "at least t and q1..qn")
     return LogTable(fmt, is_raw, window["start_s"], window["stop_s"], delimiter, header,
-                    columns)
+                    columns, empty)
 
 
 def _column_spec(design, canon, spec):
@@ -405,7 +414,7 @@ def _column_spec(design, canon, spec):
             raise DesignError(path, f"{where}.unit", f"counts of a motor sensor need the "
                               f"design's [sensors.{canon}] table")
     return ColumnSpec(spec.get("name"), ints["column"], ints["row"], ints["stride"],
-                      spec.get("file"), scale, offset, factor)
+                      spec.get("file"), scale, offset, factor, unit == "iso8601")
 
 
 def _units(design, canon, m):
@@ -440,8 +449,11 @@ class _Sources:
                          if s.name and (s.file or None) == spec.file]
                 self.files[p] = lf.MatFile(p, names, MAX_SAMPLES * stride)
             else:
+                dates = [s.name if s.name is not None else s.column
+                         for s in self.table.columns.values()
+                         if s.date and (s.file or None) == spec.file]
                 self.files[p] = lf.TextFile(p, self.table.delimiter, self.table.header,
-                                            MAX_SAMPLES * stride + _PREAMBLE_LINES)
+                                            MAX_SAMPLES * stride + _PREAMBLE_LINES, dates)
         return p, self.files[p]
 
     def close(self):
@@ -464,9 +476,14 @@ class _Sources:
         return cols, where, text.metadata
 
     def column(self, canon, spec):
-        """SI values of one mapped column and its ``where(row)`` function."""
+        """SI values of one mapped column, its ``where(row)`` function and where its cells
+        are empty (None: nowhere)."""
         p, src = self.open(spec)
         label = f"column {canon!r} ({spec.describe()})"
+        empty = None
+        if spec.date and (isinstance(src, lf.MatFile) or spec.stride):
+            raise UserError(f"{p}: {label}: unit \"iso8601\" reads date-time text; a MAT "
+                            "file or a stream holds numbers")
         if isinstance(src, lf.MatFile):
             if spec.name is None:
                 raise UserError(f"{p}: {label}: a MAT file's column needs name = "
@@ -483,8 +500,9 @@ class _Sources:
                 raise UserError(f"{p}: {label}: a text file's columns are chosen by name or "
                                 "column, not row")
             values = src.column(spec.name, spec.column)
+            empty = src.empty_cells(spec.name, spec.column)
             where = _text_where(p, src, canon, spec)
-        return _convert(values, spec, where), where
+        return _convert(values, spec, where), where, empty
 
 
 def _text_where(path, text, canon, spec):
@@ -559,9 +577,10 @@ def _read_columns(path, table):
                                 "map in the design's [log.columns] (docs/diagnosis.md, Logs)")
             cols, where, metadata = canon
             return cols, where, metadata, False
-        cols, where = {}, {}
+        cols, where, empty = {}, {}, {}
         for canon_name, spec in table.columns.items():
-            cols[canon_name], where[canon_name] = sources.column(canon_name, spec)
+            cols[canon_name], where[canon_name], empty[canon_name] = \
+                sources.column(canon_name, spec)
         lengths = {k: len(v) for k, v in cols.items()}
         if len(set(lengths.values())) > 1:
             first = next(iter(lengths))
@@ -572,9 +591,31 @@ def _read_columns(path, table):
         metadata = {}
         for f in sources.files.values():
             metadata.update(getattr(f, "metadata", {}))
+        cols, where = _empty_cells(path, table, cols, where, empty, metadata)
         return cols, where, metadata, True
     finally:
         sources.close()
+
+
+def _empty_cells(path, table, cols, where, empty, metadata):
+    """Samples with an empty mapped cell: an error naming the first (``log.empty =
+    "error"``), or left out, counted in ``metadata["empty_samples_skipped"]``."""
+    masks = {c: m for c, m in empty.items() if m is not None}
+    if not masks:
+        return cols, where
+    if table.empty == "error":
+        c = min(masks, key=lambda c: np.flatnonzero(masks[c])[0])
+        i = np.flatnonzero(masks[c])[0]
+        raise UserError(f"{where[c](i)}: empty cell ({int(masks[c].sum())} in this column); "
+                        "expected a value, or log.empty = \"skip\" to leave such samples out")
+    drop = np.logical_or.reduce(list(masks.values()))
+    keep = np.flatnonzero(~drop)
+    metadata["empty_samples_skipped"] = str(int(drop.sum()))
+
+    def shifted(w):
+        return lambda i: w(int(keep[i])) if 0 <= i < keep.size else w(i)
+    return ({c: v[keep] for c, v in cols.items()},
+            {c: shifted(w) for c, w in where.items()})
 
 
 # ----------------------------------------------------------------------------- validation

@@ -13,6 +13,7 @@ from its header.
 import math
 import re
 import warnings
+from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -71,18 +72,28 @@ class TextFile:
         of its cells is not a number.
     max_lines : int
         Refuse files with more lines than this before parsing them.
+    date_columns : collection of str or int, optional
+        Columns (header names or 1-based numbers) that hold ISO 8601 date-times
+        (``2025-11-09T09:27:03.748Z``); they are read as seconds after the first row's
+        date-time, exactly (microseconds), and a date-time without a zone is taken as UTC.
 
     Attributes
     ----------
     names : list of str or None
         Column names of the header.
     metadata : dict
-        ``# key: value`` (or ``% key: value``) lines before the first non-comment line.
+        ``# key: value`` (or ``% key: value``) lines before the first non-comment line,
+        and ``t0_<column>``: the first date-time of each date column.
+    empty : ndarray of bool or None
+        Where a cell was empty (its value is NaN), shape of :attr:`data`; None when none is.
     """
 
-    def __init__(self, path, delimiter="auto", header="auto", max_lines=MAX_VALUES):
+    def __init__(self, path, delimiter="auto", header="auto", max_lines=MAX_VALUES,
+                 date_columns=()):
         self.path = Path(path)
         self._data = None
+        self.empty = None
+        self.date_columns = set(date_columns)
         n_lines, markers = _count_lines(self.path, max_lines)
         # numpy.loadtxt parses in C with one comment marker, line by line in Python with two
         self.comments = markers[0] if len(markers) == 1 else list(COMMENTS)
@@ -116,6 +127,8 @@ class TextFile:
         return self._data
 
     def _load(self):
+        if self.date_columns:
+            return self._parse_rows()
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")      # "no data": said below, with the file
@@ -124,17 +137,24 @@ class TextFile:
                                   encoding="utf-8",
                                   quotechar='"' if isinstance(self.comments, str) else None)
         except (ValueError, UnicodeDecodeError) as exc:
-            self._find_bad_line(exc)
+            # numpy's C reader stops at the first cell that is not a number: read line by
+            # line, which names that cell, or reads empty cells and date-times
+            return self._parse_rows(exc)
         if data.shape[0] == 0:
             raise UserError(f"{self.path}: expected samples after line {self.data_start - 1},"
                             " found none")
         if self.names is not None and data.shape[1] != len(self.names):
-            self._find_bad_line(None)
+            return self._parse_rows()
         return data
 
-    def _find_bad_line(self, exc):
-        """Raise the UserError that names the first line that is not a row of numbers."""
+    def _parse_rows(self, exc=None):
+        """Read the rows line by line: numbers, empty cells (NaN, marked in :attr:`empty`)
+        and date columns; raise the UserError that names the first cell that is none of
+        them, or the first line whose width differs."""
+        dates = {j for j in range(len(self.names or ())) if self.names[j] in
+                 self.date_columns} | {c - 1 for c in self.date_columns if isinstance(c, int)}
         width = len(self.names) if self.names is not None else None
+        rows, empty, t0 = [], [], {}
         for lineno, cells in self._rows():
             if width is None:
                 width = len(cells)
@@ -143,13 +163,46 @@ class TextFile:
                     f"{self.data_start}"
                 raise UserError(f"{self.path}: line {lineno}: expected {width} values {what},"
                                 f" found {len(cells)}")
+            row, gaps = [], []
             for j, c in enumerate(cells):
-                if not _NUMBER.match(c):
-                    col = f"column {self.names[j]!r}" if self.names else f"column {j + 1}"
-                    raise UserError(f"{self.path}: line {lineno}, {col}: expected a number, "
+                if not c:
+                    row.append(math.nan)
+                    gaps.append(True)
+                    continue
+                gaps.append(False)
+                if j in dates:
+                    stamp = self._date(lineno, j, c)
+                    t0.setdefault(j, stamp)
+                    row.append((stamp - t0[j]).total_seconds())
+                elif _NUMBER.match(c):
+                    row.append(float(c))
+                else:
+                    raise UserError(f"{self.path}: line {lineno}, {self._col(j)}: expected "
+                                    f"{'a date-time' if j in dates else 'a number'}, "
                                     f"found {c[:40]!r}")
-        reason = f": {_one_line(exc)}" if exc is not None else ""
-        raise UserError(f"{self.path}: could not read the rows of numbers{reason}")
+            rows.append(row)
+            empty.append(gaps)
+        if not rows:
+            reason = f": {_one_line(exc)}" if exc is not None else ""
+            raise UserError(f"{self.path}: expected samples after line {self.data_start - 1},"
+                            f" found none{reason}")
+        for j, stamp in t0.items():
+            self.metadata[f"t0_{self.names[j] if self.names else j + 1}"] = stamp.isoformat()
+        empty = np.array(empty, bool)
+        self.empty = empty if empty.any() else None
+        return np.array(rows, float)
+
+    def _col(self, j):
+        return f"column {self.names[j]!r}" if self.names else f"column {j + 1}"
+
+    def _date(self, lineno, j, cell):
+        try:
+            stamp = datetime.fromisoformat(cell)
+        except ValueError:
+            raise UserError(f"{self.path}: line {lineno}, {self._col(j)}: expected an ISO "
+                            f"8601 date-time (2025-11-09T09:27:03.748Z), found "
+                            f"{cell[:40]!r}") from None
+        return stamp if stamp.tzinfo else stamp.replace(tzinfo=timezone.utc)
 
     def _rows(self):
         with open(self.path, encoding="utf-8", errors="replace") as fh:
@@ -183,16 +236,26 @@ class TextFile:
                             f"columns; expected 1..{data.shape[1]}")
         return data[:, column - 1]
 
+    def empty_cells(self, name=None, column=None):
+        """Where the column's cells are empty (bool per row), or None when none is."""
+        self.column(name, column)
+        if self.empty is None:
+            return None
+        mask = self.empty[:, self.names.index(name) if name is not None else column - 1]
+        return mask if mask.any() else None
+
     def values(self):
         """Every number of the file in reading order (a row-major stream), shape (M,).
 
         Lines may hold any number of values (a stream need not break lines per sample).
         """
         try:
-            return self.data.ravel()
+            if self.data is not None and self.empty is None:
+                return self.data.ravel()
         except UserError:
             if self.names is not None:
                 raise
+        # lines of different lengths, or an empty cell (named below)
         out = []
         for lineno, cells in self._rows():
             for j, c in enumerate(cells):
