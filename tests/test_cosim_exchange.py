@@ -63,20 +63,27 @@ def test_ecos_applies_every_parameter_and_reproduces_jacobi_refresh(loop):
     from ecospy import EcosSimulation
 
     d, path = loop
-    with EcosSimulation(ssp_path=str(path), step_size=d.dt) as sim:
-        sim.init(0.0, ssp.PARAMETER_SET)
-        for b in d.fmu_blocks():
-            for k, v in b.parameters.items():
-                get = sim.get_integer if b.parameter_ports[k].type == "Integer" else sim.get_real
-                assert get(f"{b.name}::{k}") == v, f"{b.name}.{k}"
-        sim.terminate()
-    peer = ssp.run_ecos(path, d.traces, d.dt, 1.0)
+    # with the archive's set named, and with none (a user who does not know its name): the
+    # archive's FMUs carry the set's values as their own defaults
+    for name in (ssp.PARAMETER_SET, None):
+        with EcosSimulation(ssp_path=str(path), step_size=d.dt) as sim:
+            sim.init(0.0, name)
+            for b in d.fmu_blocks():
+                for k, v in b.parameters.items():
+                    get = sim.get_integer if b.parameter_ports[k].type == "Integer" \
+                        else sim.get_real
+                    assert get(f"{b.name}::{k}") == v, (name, f"{b.name}.{k}")
+            sim.terminate()
     ours = kernel.simulate(d, 1.0, ordering="jacobi-refresh", time_grid="accumulated")
-    assert peer["master.q1"][0] == 0.1 and ours["slave.penetration"].max() > 0   # wall met
-    # with ecos's ordering and time grid (t + dt) the traces agree (measured: bit for bit,
-    # also over 3 s and in the 15 s of tics bench cosim)
-    diff, where = max_relative_difference(peer, ours)
-    assert diff <= 1e-12, where
+    assert ours["slave.penetration"].max() > 0   # wall met
+    for name in (True, None):
+        peer = ssp.run_ecos(path, d.traces, d.dt, 1.0, parameter_set=name)
+        assert peer.info["parameter_set"] == (ssp.PARAMETER_SET if name else None)
+        assert peer["master.q1"][0] == 0.1
+        # with ecos's ordering and time grid (t + dt) the traces agree (measured: bit for
+        # bit, named set or none, also over 3 s and in the 15 s of tics bench cosim)
+        diff, where = max_relative_difference(peer, ours)
+        assert diff <= 1e-12, (name, where)
     # on our nanosecond grid the step sizes differ by an ulp now and then (9.2e-13 here;
     # after some seconds an encoder count flips); under our default ordering ecos's
     # feedthrough outputs are one step early
@@ -514,6 +521,9 @@ def test_integer_boolean_string_connectors_through_ssp(mixers, tmp_path, capsys)
     d.connect("a.text", "b.label")
     d.connect("a.y", "b.x", gain=-2.0)
     path = ssp.export_ssp(d, tmp_path / "mixers.ssp")
+    # another exporter's FMU goes in as it is (its values travel in the parameter set only)
+    with zipfile.ZipFile(path) as z:
+        assert z.read(f"resources/{Path(mixers[0]).name}") == Path(mixers[0]).read_bytes()
     xsd = Path(pyssp_standard.__file__).parent / "resources" / "SystemStructureDescription.xsd"
     with zipfile.ZipFile(path) as z:
         assert list(xmlschema.XMLSchema(str(xsd)).iter_errors(

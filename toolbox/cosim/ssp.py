@@ -1,15 +1,19 @@
 """SSP 1.0 export and import of a diagram, and runs of an archive in libcosim and ecos.
 
 :func:`export_ssp` writes an ``.ssp`` archive (a zip): ``SystemStructure.ssd`` and
-``resources/<model>.fmu``. The SSD is valid against the SSP 1.0 schema (tested with
+the FMUs in ``resources/``. The SSD is valid against the SSP 1.0 schema (tested with
 pyssp-standard's XSD) and carries what the tools read (docs/cosim.md, "SSP"):
 
+* the FMUs carry the blocks' parameter values as their own defaults (built again from their
+  models with these start values, :func:`archive_fmus`): ``resources/<model>.fmu`` for
+  blocks at the model's defaults, ``resources/<model>.<block>[.<block>..].fmu`` otherwise.
+  A tool that applies no parameter set therefore runs the design as intended;
 * one ``Component`` per FMU block, with its input and output connectors (type, and unit
   for Real connectors), the bound parameters as ``parameter`` connectors, and its parameter
   values as an inline ``ParameterBinding``. Every component's set has the same name,
   :data:`PARAMETER_SET`, so the archive holds **one** parameter set: libcosim and
-  OMSimulator apply every inline binding, ecos applies only the set named in
-  ``init(t0, name)`` (:func:`run_ecos` passes it);
+  OMSimulator apply every inline binding, ecos only the set named in ``init(t0, name)``
+  (:func:`run_ecos` names it unless told not to; either way ecos gets the same values);
 * one ``Connection`` per diagram connection, with ``LinearTransformation`` and
   ``suppressUnitConversion`` when the connection has them;
 * ``Units``: every connector unit with its SI base-unit exponents, factor and offset;
@@ -30,11 +34,13 @@ the time-series observer keeps 10000 samples unless told otherwise; the log leve
 to warning; ``from_ssp_file`` reads the step size from the archive.
 """
 
+import re
 import shutil
 import tempfile
 import time
 import xml.etree.ElementTree as ET
 import zipfile
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
@@ -142,6 +148,13 @@ def _units(diagram):
     return ['  <ssd:Units>', *lines, '  </ssd:Units>'] if lines else []
 
 
+def _check_fmu_blocks(diagram):
+    for b in diagram.blocks.values():
+        if b.kind != "fmu":
+            raise UserError(f"export-ssp: block {b.name!r} is an in-process {b.kind} block; "
+                            "only FMU blocks can be exported (use the FMU version)")
+
+
 def system_structure(diagram, resources, stop_time=None, start_time=0.0):
     """The ``SystemStructure.ssd`` text.
 
@@ -155,10 +168,7 @@ def system_structure(diagram, resources, stop_time=None, start_time=0.0):
     start_time : float, optional
         ``DefaultExperiment`` start time [s].
     """
-    for b in diagram.blocks.values():
-        if b.kind != "fmu":
-            raise UserError(f"export-ssp: block {b.name!r} is an in-process {b.kind} block; "
-                            "only FMU blocks can be exported (use the FMU version)")
+    _check_fmu_blocks(diagram)
     dt = diagram.dt
     lines = ['<?xml version="1.0" encoding="UTF-8"?>',
              f'<ssd:SystemStructureDescription {NS} version="1.0" '
@@ -190,8 +200,79 @@ def system_structure(diagram, resources, stop_time=None, start_time=0.0):
     return "\n".join(lines)
 
 
+def _member(name):
+    """A block name as part of a file name inside the archive."""
+    return re.sub(r"[^A-Za-z0-9_-]", "_", name)
+
+
+def _with_block_defaults(blocks, workers):
+    """:func:`~toolbox.fmi.build.fmu_with_start_values` of each block, two builds at a time
+    and each FMU and set of values once (two blocks alike must not build one file twice)."""
+    from toolbox.fmi.build import fmu_with_start_values
+
+    def job(b):
+        return str(Path(b.path).resolve()), repr(sorted(b.parameters.items()))
+
+    jobs = {job(b): b for b in blocks}
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        done = dict(zip(jobs, pool.map(lambda b: fmu_with_start_values(b.path, b.parameters),
+                                       jobs.values())))
+    return [done[job(b)] for b in blocks]
+
+
+def archive_fmus(diagram, workers=2):
+    """Which FMU file each block of the diagram gets in an exported archive.
+
+    A block whose FMU is a build of ours (:func:`toolbox.fmi.build.tics_build_of`) gets its
+    model built with the block's parameter values as the FMU's own defaults
+    (:func:`toolbox.fmi.build.fmu_with_start_values`), so that a tool applying no parameter
+    set runs the design as intended. Blocks whose values are the model's defaults share
+    ``resources/<model>.fmu``; blocks with other values get
+    ``resources/<model>.<block>.fmu``, one file for blocks of one model with equal values
+    (``resources/<model>.<block>.<block>.fmu``). Another exporter's FMU is copied as it is
+    (``resources/<file name>``): its values travel in the parameter set only.
+
+    Returns
+    -------
+    dict
+        Block name -> ``(archive member, FMU file)``.
+    """
+    from toolbox.fmi.build import fmu_filename
+
+    blocks = [b for b in diagram.blocks.values() if b.kind == "fmu"]
+    built = _with_block_defaults(blocks, workers)
+    # one entry per file: (its name in resources/, None when named after its blocks; the
+    # blocks; the file). The plain builds of a model are one file wherever they came from
+    groups = {}
+    for b, found in zip(blocks, built):
+        if found is None:
+            key, name = Path(b.path).resolve(), Path(b.path).name
+        elif found[1]:
+            key, name = found[0].path.resolve(), None
+        else:
+            key, name = (b.model, b.fmi), fmu_filename(b.model, b.fmi)
+        entry = groups.setdefault(key, (name, [], found[0].path if found else b.path))
+        entry[1].append(b)
+    out, files = {}, {}
+    for name, members, src in groups.values():
+        src = Path(src).resolve()
+        if name is None:
+            stem = Path(fmu_filename(members[0].model, members[0].fmi)).stem
+            name = ".".join([stem, *(_member(b.name) for b in members)]) + ".fmu"
+        member = f"resources/{name}"
+        if member in files and files[member] != src:
+            raise UserError(f"export-ssp: two different FMUs are named {name}")
+        files[member] = src
+        out.update({b.name: (member, src) for b in members})
+    return out
+
+
 def export_ssp(diagram, path, stop_time=None):
     """Write the diagram as an SSP 1.0 archive.
+
+    The archive's FMUs carry the blocks' parameter values as their own defaults
+    (:func:`archive_fmus`), and the SSD carries them as its one parameter set: a tool runs
+    the design as intended whether it applies the set or not.
 
     Parameters
     ----------
@@ -205,22 +286,22 @@ def export_ssp(diagram, path, stop_time=None):
     Returns
     -------
     pathlib.Path
+
+    Raises
+    ------
+    UserError
+        An in-process block, a parameter value outside its range, a failed FMU build, or two
+        different FMUs of one file name.
     """
-    resources, files = {}, {}
-    for b in diagram.blocks.values():
-        if b.kind == "fmu":
-            name = f"resources/{Path(b.path).name}"
-            if name in files and files[name] != Path(b.path).resolve():
-                raise UserError(f"export-ssp: two different FMUs are named {Path(b.path).name}")
-            files[name] = Path(b.path).resolve()
-            resources[b.name] = name
-    ssd = system_structure(diagram, resources, stop_time)
+    _check_fmu_blocks(diagram)
+    fmus = archive_fmus(diagram)
+    ssd = system_structure(diagram, {b: m for b, (m, _) in fmus.items()}, stop_time)
     path = Path(path)
     with atomic_path(path) as tmp:
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("SystemStructure.ssd", ssd)
-            for name, src in sorted(files.items()):
-                z.write(src, name)
+            for member, src in sorted(set(fmus.values())):
+                z.write(src, member)
     return path
 
 
@@ -578,13 +659,15 @@ def ecos_available():
     return True
 
 
-def run_ecos(ssp_path, traces, dt, duration, observe=True):
+def run_ecos(ssp_path, traces, dt, duration, observe=True, parameter_set=True):
     """Run an SSP archive in ecos (ecospy), which follows the ``"jacobi-refresh"`` ordering.
 
-    ecos applies only the parameter set named in ``init``; the archive's one set
-    (:data:`PARAMETER_SET` in ours) is passed. ecos advances time as ``t + dt`` in floating
-    point (our masters use the nanosecond grid), so the traces agree to round-off, not bit
-    for bit.
+    ecos applies only the parameter set named in ``init``. By default the archive's one set
+    (:data:`PARAMETER_SET` in ours) is named, as a user of an archive from another tool
+    would; ``parameter_set=None`` names none, as a user who does not know the name gets:
+    our archives then run with the values their FMUs carry as defaults, the same ones
+    (:func:`archive_fmus`). ecos advances time as ``t + dt`` in floating point (our masters
+    use the nanosecond grid), so the traces agree to round-off, not bit for bit.
 
     Parameters
     ----------
@@ -595,18 +678,30 @@ def run_ecos(ssp_path, traces, dt, duration, observe=True):
         [s]
     observe : bool
         Record the traces (False: only time the run).
+    parameter_set : True, str or None
+        The set ``init`` applies: True for the archive's one set (none if it has none), a
+        name, or None for no set.
 
     Returns
     -------
     Results
-        ``info["wall_s"]`` is the stepping alone (``observe=False`` for timing).
+        ``info["wall_s"]`` is the stepping alone (``observe=False`` for timing);
+        ``info["parameter_set"]`` the set applied (None: none).
+
+    Raises
+    ------
+    UserError
+        An archive ecos cannot load, or ``parameter_set=True`` with several sets.
     """
     from ecospy import EcosSimulation
 
     times, n = communication_times(dt, duration)
-    names = parameter_sets(ssp_path)
-    if len(names) > 1:
-        raise UserError(f"{ssp_path}: ecos applies one parameter set; found {sorted(names)}")
+    if parameter_set is True:
+        names = parameter_sets(ssp_path)
+        if len(names) > 1:
+            raise UserError(f"{ssp_path}: ecos applies one parameter set; found {names}, "
+                            "expected one (or name the set: parameter_set)")
+        parameter_set = names[0] if names else None
     ids = [ref.replace(".", "::", 1) for ref in traces] if observe else []
     trace = np.zeros((n + 1, len(ids)))
     try:
@@ -614,7 +709,7 @@ def run_ecos(ssp_path, traces, dt, duration, observe=True):
     except Exception as exc:  # noqa: BLE001 - ecospy raises a bare Exception
         raise UserError(f"ecos could not load {ssp_path}: {exc}") from None
     try:
-        sim.init(0.0, names[0] if names else None)
+        sim.init(0.0, parameter_set)
         trace[0] = [sim.get_real(i) for i in ids]
         wall = 0.0
         if observe:
@@ -629,7 +724,8 @@ def run_ecos(ssp_path, traces, dt, duration, observe=True):
     finally:
         sim.free()
     return Results(times, dict(zip(traces if observe else (), trace.T.copy())), {},
-                   {"master": "ecos", "steps": n, "dt": dt, "wall_s": wall})
+                   {"master": "ecos", "steps": n, "dt": dt, "wall_s": wall,
+                    "parameter_set": parameter_set})
 
 
 def parameter_sets(ssp_path):

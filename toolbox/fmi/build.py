@@ -12,9 +12,14 @@ matches *and* its members are what the build wrote: the same member names, every
 member byte-identical to the freshly generated one, and the binary matching its recorded
 hash. A damaged or edited member (a truncated ``.so`` that would crash the loader, a
 duplicated value reference in the XML) therefore triggers a rebuild instead of being run.
+
+:func:`fmu_with_start_values` gives an FMU of ours other parameter defaults by building it
+again from its model with start-value overrides (compiled into the C tables and declared in
+the XML alike), cached under ``fmus/start_values/`` of the build cache.
 """
 
 import hashlib
+import json
 import os
 import shutil
 import subprocess
@@ -30,6 +35,7 @@ from pathlib import Path
 from toolbox.errors import UserError
 from toolbox.fmi import ccode, xml
 from toolbox.fmi.interface import available_models, load_interface, with_start_values
+from toolbox.fmi.loader import read_model_description
 from toolbox.io import atomic_path, remove_stale_temporaries
 from toolbox.resources import cache_dir, package_path
 
@@ -244,6 +250,95 @@ def build_fmu(model, fmi="2", out=None, force=False, start_values=None, filename
         binary = _compile(model, fmi, files, cc, work)
     _write_zip(path, files, binary, model, fmi, _comment(digest, binary))
     return BuildResult(path, True, time.perf_counter() - t0)
+
+
+def tics_build_of(path):
+    """What :func:`build_fmu` built ``path`` from, if it did.
+
+    Returns
+    -------
+    tuple or None
+        ``(model, fmi, start_values)``: the model, the FMI version ("2" or "3") and the
+        parameters whose defaults the build overrides (name -> value). None for an FMU that is
+        not a build of the current model: another exporter's, an unreadable one, or one built
+        from an older version of the model (its modelDescription.xml is not the one a build
+        writes today).
+    """
+    try:
+        md = read_model_description(path, validate=False)
+    except UserError:
+        return None
+    if not (md.generationTool or "").startswith("tics") or md.coSimulation is None:
+        return None
+    model = md.coSimulation.modelIdentifier
+    if model not in available_models():
+        return None
+    fmi = "3" if md.fmiVersion.startswith("3") else "2"
+    defaults = {p.name: p for p in load_interface(model).parameters}
+    starts = {}
+    try:
+        for v in md.modelVariables:
+            p = defaults.get(v.name) if v.causality == "parameter" else None
+            if p is not None:
+                x = int(v.start) if p.type == "Integer" else float(v.start)
+                if x != p.start:
+                    starts[v.name] = x
+        files = generate_sources(model, fmi, starts)
+        with zipfile.ZipFile(path) as z:
+            current = z.read("modelDescription.xml") == files["modelDescription.xml"].encode()
+    except (UserError, TypeError, ValueError, KeyError, OSError, zipfile.BadZipFile):
+        return None
+    return (model, fmi, starts) if current else None
+
+
+def fmu_with_start_values(path, values, out=None):
+    """The FMU ``path`` (a build of ours) with ``values`` as its parameters' defaults.
+
+    The FMU is built again from its model (:func:`build_fmu` with ``start_values``), so its
+    modelDescription.xml start values and the defaults its binary uses when an importer sets
+    nothing agree. The defaults ``path`` already overrides are kept unless ``values`` names
+    them. Builds are cached (one file per set of overrides), and none is made when the
+    result would be ``path`` itself or the model's plain build.
+
+    Parameters
+    ----------
+    path : str or path
+        An FMU written by :func:`build_fmu`.
+    values : dict
+        Parameter name -> value.
+    out : str or path, optional
+        Cache folder of the builds with overrides (default ``start_values/`` in
+        :func:`default_fmu_dir`).
+
+    Returns
+    -------
+    tuple or None
+        ``(result, start_values)``: the :class:`BuildResult` and the overrides it carries
+        (empty for the plain build). None when ``path`` is not a build of the current model
+        (:func:`tics_build_of`): its defaults cannot be changed without editing its binary.
+
+    Raises
+    ------
+    UserError
+        A value outside its parameter's range, or a failed compilation.
+    """
+    found = tics_build_of(path)
+    if found is None:
+        return None
+    model, fmi, starts = found
+    defaults = {p.name: p.start for p in load_interface(model).parameters}
+    wanted = {**starts, **values}
+    overrides = {k: v for k, v in wanted.items() if k not in defaults or v != defaults[k]}
+    if overrides == starts:
+        return BuildResult(Path(path), False, 0.0), starts
+    if not overrides:
+        return build_fmu(model, fmi), {}
+    # one file per set of overrides: exports of different designs do not rebuild each other's
+    key = json.dumps(sorted((k, float(v)) for k, v in overrides.items()))
+    filename = (f"{Path(fmu_filename(model, fmi)).stem}-"
+                f"{hashlib.sha256(key.encode()).hexdigest()[:12]}.fmu")
+    out = Path(out) if out is not None else default_fmu_dir() / "start_values"
+    return build_fmu(model, fmi, out, start_values=overrides, filename=filename), overrides
 
 
 def _progress(i, n, result, model, fmi):
