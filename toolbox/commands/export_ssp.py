@@ -1,8 +1,9 @@
 """``tics export-ssp DESIGN --out FILE.ssp``: the design's loop as an SSP 1.0 archive.
 
 The archive holds ``SystemStructure.ssd`` (components, connectors with units, one parameter
-set, connections, the step size as libcosim, OMSimulator and ecos read it) and the FMUs;
-libcosim and ecos run it with our masters' traces, and ``tics cosim FILE.ssp`` runs it again
+set, connections, the step size as libcosim, OMSimulator and ecos read it) and the FMUs,
+built with the blocks' parameter values as their own defaults (a tool that applies no
+parameter set runs the design too); libcosim and ecos run it with our masters' traces, and ``tics cosim FILE.ssp`` runs it again
 (see toolbox/cosim/ssp.py and docs/fmus.md). ``teleop_phantom``: the seven-FMU loop;
 ``phantom_experiment``: the ``sine_source3`` reference FMU driving the 1 mrad encoders.
 """
