@@ -1,4 +1,5 @@
-"""SSP export: the archive libcosim runs gives our master's traces."""
+"""SSP export: the archive libcosim runs gives our master's traces; its FMUs carry the blocks'
+parameter values as their own defaults."""
 
 import xml.etree.ElementTree as ET
 import zipfile
