@@ -1,18 +1,45 @@
-"""A CasADi SX function evaluated over many points at once with numpy.
+"""A CasADi SX function evaluated over many points at once: compiled C, or numpy.
 
 CasADi's ``Function.map`` runs the function's instruction list once per point in its
 virtual machine; over 10^5 configurations that costs far more than the arithmetic.
-:class:`BatchFunction` runs the same instruction list once per *chunk* of points instead:
-each instruction becomes one numpy ufunc call on a vector of points (the chunk keeps the
-work vectors in the processor's cache). Every operation is the one CasADi performs, with the
-same operands in the same order, so results agree with CasADi's evaluation to the rounding of
-the elementary functions (numpy's ``sin``, ``exp`` .. may differ from the C library's in the
-last bit). Nothing is specific to a robot: any SX function (for instance the Jacobian of a
-design's ``expressions`` kinematics) goes through the same path.
+:class:`BatchFunction` evaluates the same instruction list over all the points in one of
+two ways (nothing is specific to a robot: any SX function, for instance the Jacobian of a
+design's ``expressions`` kinematics, goes through the same path):
+
+``"c"``, when a C compiler is available
+    CasADi's ``CodeGenerator`` writes the function as C (:func:`toolbox.fmi.ccode.generate_c`,
+    without the NULL tests of the argument pointers, which a loop that passes every pointer
+    does not need), followed by a loop over the points (:func:`loop_source`). gcc builds it
+    with the FMUs' flags (``-O2``, no fast-math, no floating-point contraction) into a shared
+    object in ``batch/`` of the build cache (:func:`compiled_library`, reused under the FMU
+    build's integrity rules), and one ctypes call evaluates every point, reading the inputs
+    from and writing the outputs into the numpy arrays in place. The operations and their
+    order are CasADi's and the elementary functions the same C library's, so the results are
+    those of CasADi's own evaluation; the speed over numpy comes from doing a point's whole
+    instruction list in registers and from gcc making a sine and a cosine of one angle one
+    ``sincos`` call (the same two values, at little more than the price of one).
+``"numpy"``, the fallback without a C compiler
+    Each instruction becomes one numpy ufunc call on a *chunk* of points (the chunk keeps the
+    work vectors in the processor's cache). The same operations with the same operands in
+    the same order, so results agree with CasADi's evaluation to the rounding of the
+    elementary functions (numpy's ``sin``, ``exp`` .. may differ from the C library's in the
+    last bit).
 """
+
+import ctypes
+import os
+import subprocess
+import tempfile
+import time
+import warnings
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
+
+from toolbox.errors import UserError
+from toolbox.io import atomic_path, remove_stale_temporaries, write_text
+from toolbox.resources import cache_dir
 
 #: points per chunk: long enough that numpy's per-call overhead (about a microsecond) is
 #: small against the arithmetic, short enough that the work vectors (64 kB each) stay in the
@@ -78,47 +105,208 @@ _OPS = {
 }
 
 
+#: the exported C entry point of a compiled batch (see :func:`loop_source`)
+ENTRY = "tics_batch"
+
+_LOOP = """
+/* The loop over points of toolbox.analysis.batch: input i of point k is read at
+   in[i] + k * in_step[i], output j written at out[j] + k * out_step[j] (a step of 0 gives
+   every point the same input). Returns 0, or 1 when the function failed at a point. */
+__attribute__((visibility("default")))
+int {entry}(long n, const casadi_real* const* in, const long* in_step,
+            casadi_real* const* out, const long* out_step) {{
+    const casadi_real* arg[{sz_arg}];
+    casadi_real* res[{sz_res}];
+    casadi_int iw[{sz_iw}];
+    casadi_real w[{sz_w}];
+    long k;
+    int i;
+
+    for (i = 0; i < {sz_arg}; i++) arg[i] = 0;
+    for (i = 0; i < {sz_res}; i++) res[i] = 0;
+    for (k = 0; k < n; k++) {{
+        for (i = 0; i < {n_in}; i++) arg[i] = in[i] + k * in_step[i];
+        for (i = 0; i < {n_out}; i++) res[i] = out[i] + k * out_step[i];
+        if ({name}(arg, res, iw, w, 0)) return 1;
+    }}
+    return 0;
+}}
+"""
+
+
+def loop_source(fn):
+    """C source evaluating an SX function at many points.
+
+    CasADi's generated code of ``fn`` (without the NULL tests of the argument pointers: the
+    loop passes every one) followed by the exported loop :data:`ENTRY`::
+
+        int tics_batch(long n, const double* const* in, const long* in_step,
+                       double* const* out, const long* out_step);
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        An SX function.
+
+    Returns
+    -------
+    str
+    """
+    from toolbox.fmi.ccode import generate_c
+
+    code = generate_c([fn], "batch", "tics_batch_", checked=False)["batch.c"]
+    sizes = {"sz_arg": fn.sz_arg(), "sz_res": fn.sz_res(), "sz_iw": fn.sz_iw(),
+             "sz_w": fn.sz_w(), "n_in": fn.n_in(), "n_out": fn.n_out()}
+    # C has no arrays of length 0
+    sizes = {k: max(1, int(v)) if k.startswith("sz") else int(v) for k, v in sizes.items()}
+    return code + _LOOP.format(entry=ENTRY, name=fn.name(), **sizes)
+
+
+def _record_path(library):
+    return library.with_name(library.name + ".sha256")
+
+
+def _cached_ok(library, digest):
+    """Whether ``library`` is what the build of ``digest`` wrote: its record holds the build
+    hash and the binary's own hash, as an FMU's archive comment does (a truncated or edited
+    binary would crash the loader instead of failing a check)."""
+    from toolbox.fmi.build import _comment
+
+    try:
+        return _record_path(library).read_text() == _comment(digest, library.read_bytes())
+    except OSError:
+        return False
+
+
+def compiled_library(fn, folder=None):
+    """The shared object of :func:`loop_source` for ``fn``, compiled unless cached.
+
+    The file is ``<name>-<hash>.so`` in ``folder`` (default ``batch/`` in the build cache,
+    :func:`toolbox.resources.cache_dir`), the hash that of the source and the compiler
+    command (:mod:`toolbox.fmi.build`'s build hash); next to it ``<file>.sha256`` records
+    the build hash and the binary's SHA-256. A cached file is used only when both match;
+    otherwise it is rebuilt (written atomically, so a killed build leaves no half file).
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        An SX function.
+    folder : str or path, optional
+
+    Returns
+    -------
+    toolbox.fmi.build.BuildResult
+
+    Raises
+    ------
+    UserError
+        No C compiler, or the compilation failed (with the compiler's message).
+    """
+    from toolbox.fmi.build import CFLAGS, BuildResult, _build_hash, _comment, _compiler
+
+    t0 = time.perf_counter()
+    cc = _compiler()
+    files = {"batch.c": loop_source(fn)}
+    command = [cc, *CFLAGS]
+    digest = _build_hash(files, command)
+    folder = Path(folder) if folder is not None else cache_dir("batch")
+    library = folder / f"{fn.name()}-{digest[:16]}.so"
+    if _cached_ok(library, digest):
+        return BuildResult(library, False, time.perf_counter() - t0)
+    folder.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(folder)        # left by builds that were killed
+    with tempfile.TemporaryDirectory(prefix=f".{library.name}.{os.getpid()}.",
+                                     suffix=".partial", dir=folder) as work:
+        source = Path(work) / "batch.c"
+        source.write_text(files["batch.c"])
+        binary = Path(work) / library.name
+        try:
+            proc = subprocess.run([*command, str(source), "-o", str(binary), "-lm"],
+                                  capture_output=True, text=True, check=False)
+        except OSError as exc:
+            raise UserError(f"cannot run the C compiler {cc}: {exc}") from None
+        if proc.returncode != 0:
+            message = " | ".join(s for s in proc.stderr.splitlines() if s.strip())[:2000]
+            raise UserError(f"compiling the batch evaluation of {fn.name()!r} failed: "
+                            f"{Path(cc).name} exited with status {proc.returncode}: {message}")
+        data = binary.read_bytes()
+    with atomic_path(library) as tmp:
+        tmp.write_bytes(data)
+    write_text(_record_path(library), _comment(digest, data))
+    return BuildResult(library, True, time.perf_counter() - t0)
+
+
+_P_DOUBLE, _P_LONG = ctypes.POINTER(ctypes.c_void_p), ctypes.POINTER(ctypes.c_long)
+
+
+def _load(library):
+    lib = ctypes.CDLL(str(library))
+    entry = getattr(lib, ENTRY)
+    entry.argtypes = [ctypes.c_long, _P_DOUBLE, _P_LONG, _P_DOUBLE, _P_LONG]
+    entry.restype = ctypes.c_int
+    return lib, entry
+
+
+BACKENDS = ("c", "numpy")
+
+
 class BatchFunction:
-    """Evaluate a CasADi function at many points with numpy.
+    """Evaluate a CasADi function at many points, compiled or with numpy.
 
     Parameters
     ----------
     fn : casadi.Function
         An SX function (an MX function is expanded to SX first).
     chunk : int, optional
-        Points per chunk (default :data:`CHUNK`).
+        Points per chunk of the numpy evaluation (default :data:`CHUNK`).
+    backend : {None, "c", "numpy"}, optional
+        ``"c"``: compile (:func:`compiled_library`); ``"numpy"``: the numpy evaluation;
+        None (default): ``"c"`` when a C compiler is available, otherwise ``"numpy"``
+        (a compiler that fails also falls back, with a warning).
+
+    Attributes
+    ----------
+    backend : str
+        The evaluation in use, ``"c"`` or ``"numpy"``.
+    build : toolbox.fmi.build.BuildResult or None
+        The compiled library, whether it was compiled now and the seconds the build (or
+        the cache check) took; None for numpy.
+    fallback : str or None
+        Why ``backend`` is numpy although C was allowed (no compiler, a failed build).
 
     Raises
     ------
     ValueError
-        ``fn`` uses an operation numpy has no exact counterpart for (the error names it).
+        ``fn`` is not an SX or MX function, ``backend`` is unknown, or (numpy) ``fn`` uses
+        an operation numpy has no exact counterpart for (the error names it).
+    UserError
+        ``backend="c"`` without a C compiler, or its compilation failed.
     """
 
-    def __init__(self, fn, chunk=CHUNK):
+    def __init__(self, fn, chunk=CHUNK, backend=None):
         if fn.is_a("MXFunction"):
             fn = fn.expand()
         if not fn.is_a("SXFunction"):
             raise ValueError(f"fn: expected a CasADi SX (or MX) function, found {fn.class_name()}")
-        self.fn, self.chunk = fn, int(chunk)
-        names = {getattr(ca, k): k for k in dir(ca) if k.startswith("OP_")}
-        program = []
-        for i in range(fn.n_instructions()):
-            op = fn.instruction_id(i)
-            out, inp = fn.instruction_output(i), fn.instruction_input(i)
-            if op == ca.OP_CONST:
-                program.append(("const", out[0], fn.instruction_constant(i)))
-            elif op == ca.OP_INPUT:
-                program.append(("input", out[0], inp))
-            elif op == ca.OP_OUTPUT:
-                program.append(("output", out, inp[0]))
-            elif op in _OPS:
-                program.append(("op", out[0], (_OPS[op], inp)))
-            else:
-                raise ValueError(f"fn {fn.name()!r}: operation {names.get(op, op)} has no "
-                                 "numpy counterpart")
-        self.program = program
-        self.chunk = max(1, self.chunk)
-        self.n_work = fn.sz_w()
+        if backend not in (None, *BACKENDS):
+            raise ValueError(f"backend: expected None, 'c' or 'numpy', found {backend!r}")
+        self.fn, self.chunk = fn, max(1, int(chunk))
+        self.build, self.fallback, self._entry = None, None, None
+        if backend != "numpy":
+            try:
+                self.build = compiled_library(fn)
+                self._lib, self._entry = _load(self.build.path)
+            except (UserError, OSError) as exc:
+                if backend == "c":
+                    raise
+                self.build, self.fallback = None, str(exc)
+                if "not found on PATH" not in self.fallback:
+                    warnings.warn(f"batch evaluation of {fn.name()!r} falls back to numpy: "
+                                  f"{exc}", RuntimeWarning, stacklevel=2)
+        self.backend = "numpy" if self._entry is None else "c"
+        if self.backend == "numpy":
+            self.program = _program(fn)
+            self.n_work = fn.sz_w()
 
     def __call__(self, *args):
         """Evaluate at N points.
@@ -134,12 +322,24 @@ class BatchFunction:
         list of ndarray, shape (N, nnz_out_i)
             The output nonzeros per point.
         """
+        values, n = self._arguments(args)
+        outs = [np.empty((n, self.fn.nnz_out(i))) for i in range(self.fn.n_out())]
+        if n == 0:
+            return outs
+        if self.backend == "c":
+            self._call_c(values, outs, n)
+        else:
+            self._call_numpy(values, outs, n)
+        return outs
+
+    def _arguments(self, args):
+        """The inputs as C-ordered float arrays, and the number of points."""
         fn = self.fn
         if len(args) != fn.n_in():
             raise ValueError(f"{fn.name()}: expected {fn.n_in()} arguments, found {len(args)}")
         values, sizes = [], set()
         for i, a in enumerate(args):
-            a = np.asarray(a, dtype=float)
+            a = np.ascontiguousarray(a, dtype=float)
             if a.ndim not in (1, 2) or a.shape[-1] != fn.nnz_in(i):
                 raise ValueError(f"{fn.name()} input {fn.name_in(i)}: expected (N, "
                                  f"{fn.nnz_in(i)}) values, found shape {a.shape}")
@@ -149,8 +349,23 @@ class BatchFunction:
         if len(sizes) > 1:
             raise ValueError(f"{fn.name()}: inputs have different numbers of points "
                              f"{sorted(sizes)}")
-        n = sizes.pop() if sizes else 1
-        outs = [np.empty((n, fn.nnz_out(i))) for i in range(fn.n_out())]
+        return values, sizes.pop() if sizes else 1
+
+    def _call_c(self, values, outs, n):
+        # rows are contiguous: a point's input (output) nonzeros follow one another
+        def pointers(arrays):
+            return (ctypes.c_void_p * max(1, len(arrays)))(*[a.ctypes.data for a in arrays])
+
+        def steps(arrays):
+            return (ctypes.c_long * max(1, len(arrays)))(
+                *[a.shape[1] if a.ndim == 2 else 0 for a in arrays])
+
+        status = self._entry(n, pointers(values), steps(values), pointers(outs), steps(outs))
+        if status != 0:
+            raise RuntimeError(f"{self.fn.name()}: the compiled evaluation failed")
+
+    def _call_numpy(self, values, outs, n):
+        fn = self.fn
         width = min(self.chunk, n)
         # fixed buffers, so that the bound program serves every full chunk
         work = np.empty((max(1, self.n_work), width))
@@ -174,10 +389,9 @@ class BatchFunction:
             for o, r in zip(outs, res):
                 for k in range(r.shape[0]):
                     o[start:stop, k] = r[k]
-        return outs
 
     def _bind(self, rows, inputs, outs):
-        """The program on one chunk: ``(function, operands, out)`` per numpy call.
+        """The numpy program on one chunk: ``(function, operands, out)`` per numpy call.
 
         A work slot that holds a constant is passed as a Python float (numpy's scalar
         loops) and one that holds an input as the input's row (no copy).
@@ -205,3 +419,24 @@ class BatchFunction:
         out = np.zeros((values.shape[0], sp.size1(), sp.size2()))
         out[:, r, c] = values
         return out
+
+
+def _program(fn):
+    """The instruction list of an SX function as numpy steps ``(kind, slot, what)``."""
+    names = {getattr(ca, k): k for k in dir(ca) if k.startswith("OP_")}
+    program = []
+    for i in range(fn.n_instructions()):
+        op = fn.instruction_id(i)
+        out, inp = fn.instruction_output(i), fn.instruction_input(i)
+        if op == ca.OP_CONST:
+            program.append(("const", out[0], fn.instruction_constant(i)))
+        elif op == ca.OP_INPUT:
+            program.append(("input", out[0], inp))
+        elif op == ca.OP_OUTPUT:
+            program.append(("output", out, inp[0]))
+        elif op in _OPS:
+            program.append(("op", out[0], (_OPS[op], inp)))
+        else:
+            raise ValueError(f"fn {fn.name()!r}: operation {names.get(op, op)} has no "
+                             "numpy counterpart")
+    return program

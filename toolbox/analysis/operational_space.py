@@ -52,14 +52,40 @@ def sigmas(J, joint_covariance):
     return np.sqrt(np.einsum("kjj->kj", covariance(J, joint_covariance)))
 
 
+def sigma_expression(kinematics, joint_covariance):
+    """The symbolic ``q -> sqrt(diag(J Sigma J^T))`` of the kinematics' Jacobian.
+
+    The joint covariance's structural zeros are dropped and common subexpressions merged
+    (the Jacobian's entries repeat ``sin``/``cos`` of the same angles).
+
+    Parameters
+    ----------
+    kinematics : toolbox.models.kinematics.Kinematics
+    joint_covariance : array_like, shape (n, n)
+        Joint error covariance [rad^2 or m^2].
+
+    Returns
+    -------
+    casadi.Function
+        ``pqn_sigmas``: configuration (n,) -> sigmas (m,) [m], an SX function.
+    """
+    return _sigma_expression(kinematics.fk, np.asarray(joint_covariance, dtype=float))
+
+
+def _sigma_expression(fk, S):
+    q = ca.SX.sym("q", fk.nnz_in(0))
+    J = ca.jacobian(fk(q), q)
+    var = ca.sum2((J @ ca.sparsify(ca.DM(S))) * J)
+    return ca.Function("pqn_sigmas", [q], [ca.cse(ca.sqrt(var))], ["q"], ["sigma"])
+
+
 def sigma_function(kinematics, joint_covariance):
     """``q -> sigma`` of every operational coordinate, for many configurations at once.
 
-    The symbolic ``sqrt(diag(J Sigma J^T))`` of the kinematics' Jacobian, with the joint
-    covariance's structural zeros dropped, evaluated by
-    :class:`toolbox.analysis.batch.BatchFunction` (one numpy operation per instruction and
-    chunk of configurations): the same for every robot, ``expressions`` kinematics included.
-    Built once per forward map and covariance (cached).
+    :func:`sigma_expression` evaluated by :class:`toolbox.analysis.batch.BatchFunction`
+    (compiled C over all configurations, or numpy without a C compiler): the same for every
+    robot, ``expressions`` kinematics included. Built once per forward map and covariance
+    (cached; the compiled library also across processes, in the build cache).
 
     Parameters
     ----------
@@ -79,14 +105,8 @@ def sigma_function(kinematics, joint_covariance):
 
 @lru_cache(maxsize=64)
 def _sigma_function(fk, covariance, shape):
-    fk = ca.Function.deserialize(fk)
-    q = ca.SX.sym("q", fk.nnz_in(0))
-    J = ca.jacobian(fk(q), q)
     S = np.frombuffer(covariance, dtype=float).reshape(shape)
-    var = ca.sum2((J @ ca.sparsify(ca.DM(S))) * J)
-    # cse: the Jacobian's entries repeat sin/cos of the same angles
-    fn = ca.Function("pqn_sigmas", [q], [ca.cse(ca.sqrt(var))], ["q"], ["sigma"])
-    return BatchFunction(fn)
+    return BatchFunction(_sigma_expression(ca.Function.deserialize(fk), S))
 
 
 def sigma_grid(kinematics, q, joint_covariance):
@@ -112,8 +132,7 @@ def sigma_grid(kinematics, q, joint_covariance):
     if q.ndim != 2 or q.shape[1] != kinematics.n:
         raise ValueError(f"q: expected configurations of shape (N, {kinematics.n}), found "
                          f"shape {q.shape}")
-    sig = sigma_function(kinematics, joint_covariance)(q)[0]
-    return sig
+    return sigma_function(kinematics, joint_covariance)(q)[0]
 
 
 def a_coefficients(J):
