@@ -105,13 +105,24 @@ _OPS = {
 }
 
 
-#: the exported C entry point of a compiled batch (see :func:`loop_source`)
-ENTRY = "tics_batch"
+#: the exported C entry points of a compiled batch (see :func:`loop_source`)
+ENTRY, VECTOR_ENTRY = "tics_batch", "tics_batch_vector_trig"
 
-_LOOP = """
+#: points per block of the vector loop, at most (its angle arrays live on the stack)
+BLOCK = 256
+
+_HEAD = """
 /* The loop over points of toolbox.analysis.batch: input i of point k is read at
    in[i] + k * in_step[i], output j written at out[j] + k * out_step[j] (a step of 0 gives
    every point the same input). Returns 0, or 1 when the function failed at a point. */
+"""
+
+_SCALAR = """
+__attribute__((visibility("default")))
+int {vector_entry}(void) {{
+    return 0;
+}}
+
 __attribute__((visibility("default")))
 int {entry}(long n, const casadi_real* const* in, const long* in_step,
             casadi_real* const* out, const long* out_step) {{
@@ -133,15 +144,92 @@ int {entry}(long n, const casadi_real* const* in, const long* in_step,
 }}
 """
 
+_VECTOR = """
+/* Blocks of points in three passes: the angles of every sine and cosine (tics_angles), the
+   sines and cosines of the whole block (glibc's vector functions, libmvec, when the processor
+   has AVX2; the scalar ones otherwise), and the rest of the function (tics_core, which takes
+   the sines and cosines as two more inputs). */
+#pragma omp declare simd notinbranch
+extern double sin(double);
+#pragma omp declare simd notinbranch
+extern double cos(double);
 
-def loop_source(fn):
-    """C source evaluating an SX function at many points.
+#define N_SIN {n_sin}
+#define N_COS {n_cos}
+#define BLOCK {block}
 
-    CasADi's generated code of ``fn`` (without the NULL tests of the argument pointers: the
-    loop passes every one) followed by the exported loop :data:`ENTRY`::
+__attribute__((target("avx2")))
+static void trig_avx2(const double* a, double* s, long n_s, double* c, long n_c) {{
+    long j;
+#pragma omp simd
+    for (j = 0; j < n_s; j++) s[j] = sin(a[j]);
+#pragma omp simd
+    for (j = 0; j < n_c; j++) c[j] = cos(a[n_s + j]);
+}}
 
-        int tics_batch(long n, const double* const* in, const long* in_step,
-                       double* const* out, const long* out_step);
+static void trig_scalar(const double* a, double* s, long n_s, double* c, long n_c) {{
+    long j;
+    for (j = 0; j < n_s; j++) s[j] = sin(a[j]);
+    for (j = 0; j < n_c; j++) c[j] = cos(a[n_s + j]);
+}}
+
+static int vector_trig(void) {{
+    __builtin_cpu_init();
+    return __builtin_cpu_supports("avx2");
+}}
+
+__attribute__((visibility("default")))
+int {vector_entry}(void) {{
+    return vector_trig();
+}}
+
+__attribute__((visibility("default")))
+int {entry}(long n, const casadi_real* const* in, const long* in_step,
+            casadi_real* const* out, const long* out_step) {{
+    const casadi_real* arg[{sz_arg}];
+    casadi_real* res[{sz_res}];
+    casadi_int iw[{sz_iw}];
+    casadi_real w[{sz_w}];
+    /* per block: the angles, sines first (point after point), then the cosines */
+    casadi_real angle[BLOCK * (N_SIN + N_COS)], sine[BLOCK * N_SIN + 1],
+        cosine[BLOCK * N_COS + 1];
+    int vector = vector_trig();
+    long k0, k, m;
+    int i;
+
+    for (i = 0; i < {sz_arg}; i++) arg[i] = 0;
+    for (i = 0; i < {sz_res}; i++) res[i] = 0;
+    for (k0 = 0; k0 < n; k0 += BLOCK) {{
+        m = n - k0 < BLOCK ? n - k0 : BLOCK;
+        for (k = 0; k < m; k++) {{
+            for (i = 0; i < {n_in}; i++) arg[i] = in[i] + (k0 + k) * in_step[i];
+            res[0] = angle + k * N_SIN;
+            res[1] = angle + m * N_SIN + k * N_COS;
+            if (tics_angles(arg, res, iw, w, 0)) return 1;
+        }}
+        if (vector) trig_avx2(angle, sine, m * N_SIN, cosine, m * N_COS);
+        else trig_scalar(angle, sine, m * N_SIN, cosine, m * N_COS);
+        for (k = 0; k < m; k++) {{
+            for (i = 0; i < {n_in}; i++) arg[i] = in[i] + (k0 + k) * in_step[i];
+            arg[{n_in}] = sine + k * N_SIN;
+            arg[{n_in} + 1] = cosine + k * N_COS;
+            for (i = 0; i < {n_out}; i++) res[i] = out[i] + (k0 + k) * out_step[i];
+            if (tics_core(arg, res, iw, w, 0)) return 1;
+        }}
+    }}
+    return 0;
+}}
+"""
+
+
+def split_trig(fn):
+    """``fn`` in two parts around its sines and cosines.
+
+    The instruction list is replayed with every ``sin(a)`` / ``cos(a)`` (of an angle ``a``
+    that needs no other sine or cosine) replaced by a symbol: ``tics_angles`` maps the
+    inputs to the distinct angles of the sines and of the cosines, ``tics_core`` maps the
+    inputs, the sines and the cosines to the outputs. Every other operation is kept, with
+    the same operands.
 
     Parameters
     ----------
@@ -150,16 +238,93 @@ def loop_source(fn):
 
     Returns
     -------
+    tuple or None
+        ``(angles, core, n_sin, n_cos)``, or None when ``fn`` has no such sine or cosine.
+    """
+    ins = fn.sx_in()
+    outs = [ca.SX.zeros(fn.sparsity_out(i)) for i in range(fn.n_out())]
+    work = {}
+    # per function (sin, cos): angle hash -> index, the angles, their symbols
+    index, angles, symbols = ({}, {}), ([], []), ([], [])
+    for i in range(fn.n_instructions()):
+        op = fn.instruction_id(i)
+        out, inp = fn.instruction_output(i), fn.instruction_input(i)
+        if op == ca.OP_INPUT:
+            work[out[0]] = ins[inp[0]].nz[inp[1]]
+        elif op == ca.OP_OUTPUT:
+            outs[out[0]].nz[out[1]] = work[inp[0]]
+        elif op == ca.OP_CONST:
+            work[out[0]] = ca.SX(fn.instruction_constant(i))
+        elif op in (ca.OP_SIN, ca.OP_COS) and not _depends(work[inp[0]], symbols):
+            t, a = (0 if op == ca.OP_SIN else 1), work[inp[0]]
+            k = index[t].setdefault(a.element_hash(), len(angles[t]))
+            if k == len(angles[t]):
+                angles[t].append(a)
+                symbols[t].append(ca.SX.sym(f"{'sc'[t]}{k}"))
+            work[out[0]] = symbols[t][k]
+        else:
+            e = [work[j] for j in inp]
+            work[out[0]] = ca.SX.unary(op, *e) if len(e) == 1 else ca.SX.binary(op, *e)
+    if not angles[0] and not angles[1]:
+        return None
+    sines, cosines = ca.vertcat(*symbols[0]), ca.vertcat(*symbols[1])
+    angle_fn = ca.Function("tics_angles", ins, [ca.vertcat(*angles[0]), ca.vertcat(*angles[1])])
+    core = ca.Function("tics_core", [*ins, sines, cosines], outs)
+    return angle_fn, core, len(angles[0]), len(angles[1])
+
+
+def _depends(expression, symbols):
+    found = [s for group in symbols for s in group]
+    return bool(found) and ca.depends_on(expression, ca.vertcat(*found))
+
+
+def _sizes(*fns):
+    """Work array sizes enough for each of ``fns`` (C has no arrays of length 0)."""
+    return {k: max(1, *(int(getattr(f, k)()) for f in fns))
+            for k in ("sz_arg", "sz_res", "sz_iw", "sz_w")}
+
+
+def loop_source(fn, vector_trig=False):
+    """C source evaluating an SX function at many points.
+
+    CasADi's generated code (without the NULL tests of the argument pointers: the loop
+    passes every one) and the exported loop :data:`ENTRY`::
+
+        int tics_batch(long n, const double* const* in, const long* in_step,
+                       double* const* out, const long* out_step);
+
+    and :data:`VECTOR_ENTRY` (``int tics_batch_vector_trig(void)``: whether the sines and
+    cosines are glibc's vector functions on this processor).
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        An SX function.
+    vector_trig : bool, optional
+        Split ``fn`` around its sines and cosines (:func:`split_trig`) and evaluate them
+        for blocks of points with glibc's vector functions (compile with ``-fopenmp-simd``
+        and link ``-lmvec``). Without sines or cosines, or when False (default), the
+        function is evaluated point by point as generated.
+
+    Returns
+    -------
     str
     """
     from toolbox.fmi.ccode import generate_c
 
-    code = generate_c([fn], "batch", "tics_batch_", checked=False)["batch.c"]
-    sizes = {"sz_arg": fn.sz_arg(), "sz_res": fn.sz_res(), "sz_iw": fn.sz_iw(),
-             "sz_w": fn.sz_w(), "n_in": fn.n_in(), "n_out": fn.n_out()}
-    # C has no arrays of length 0
-    sizes = {k: max(1, int(v)) if k.startswith("sz") else int(v) for k, v in sizes.items()}
-    return code + _LOOP.format(entry=ENTRY, name=fn.name(), **sizes)
+    parts = split_trig(fn) if vector_trig else None
+    names = {"entry": ENTRY, "vector_entry": VECTOR_ENTRY, "n_in": fn.n_in(),
+             "n_out": fn.n_out()}
+    if parts is None:
+        code = generate_c([fn], "batch", "tics_batch_", checked=False)["batch.c"]
+        return code + _HEAD + _SCALAR.format(name=fn.name(), **names, **_sizes(fn))
+    angle_fn, core, n_sin, n_cos = parts
+    code = generate_c([angle_fn, core], "batch", "tics_batch_", checked=False)["batch.c"]
+    # the angle arrays hold BLOCK points of every angle on the stack: fewer points per
+    # block for functions with many angles
+    block = max(1, min(BLOCK, 8192 // (n_sin + n_cos)))
+    return code + _HEAD + _VECTOR.format(n_sin=n_sin, n_cos=n_cos, block=block, **names,
+                                         **_sizes(angle_fn, core))
 
 
 def _record_path(library):
@@ -178,20 +343,24 @@ def _cached_ok(library, digest):
         return False
 
 
-def compiled_library(fn, folder=None):
+def compiled_library(fn, folder=None, vector_trig=True):
     """The shared object of :func:`loop_source` for ``fn``, compiled unless cached.
 
     The file is ``<name>-<hash>.so`` in ``folder`` (default ``batch/`` in the build cache,
     :func:`toolbox.resources.cache_dir`), the hash that of the source and the compiler
-    command (:mod:`toolbox.fmi.build`'s build hash); next to it ``<file>.sha256`` records
-    the build hash and the binary's SHA-256. A cached file is used only when both match;
-    otherwise it is rebuilt (written atomically, so a killed build leaves no half file).
+    command (:mod:`toolbox.fmi.build`'s build hash and flags); next to it ``<file>.sha256``
+    records the build hash and the binary's SHA-256. A cached file is used only when both
+    match; otherwise it is rebuilt (written atomically, so a killed build leaves no half
+    file).
 
     Parameters
     ----------
     fn : casadi.Function
         An SX function.
     folder : str or path, optional
+    vector_trig : bool, optional
+        Try the vector sines and cosines first (see :func:`loop_source`); when that build
+        fails (no libmvec, a compiler without AVX2 support), build the point-by-point loop.
 
     Returns
     -------
@@ -206,34 +375,50 @@ def compiled_library(fn, folder=None):
 
     t0 = time.perf_counter()
     cc = _compiler()
-    files = {"batch.c": loop_source(fn)}
-    command = [cc, *CFLAGS]
-    digest = _build_hash(files, command)
     folder = Path(folder) if folder is not None else cache_dir("batch")
-    library = folder / f"{fn.name()}-{digest[:16]}.so"
-    if _cached_ok(library, digest):
-        return BuildResult(library, False, time.perf_counter() - t0)
+    variants = [True, False] if vector_trig else [False]
+    for vector in variants:
+        files = {"batch.c": loop_source(fn, vector)}
+        flags = [*CFLAGS, "-fopenmp-simd"] if vector else list(CFLAGS)
+        libs = ["-lmvec", "-lm"] if vector else ["-lm"]
+        command = [cc, *flags]
+        digest = _build_hash(files, [*command, *libs])
+        library = folder / f"{fn.name()}-{digest[:16]}.so"
+        if _cached_ok(library, digest):
+            return BuildResult(library, False, time.perf_counter() - t0)
+        try:
+            data = _compile(files["batch.c"], command, libs, library, fn.name())
+        except UserError:
+            if vector is variants[-1]:
+                raise
+            continue
+        with atomic_path(library) as tmp:
+            tmp.write_bytes(data)
+        write_text(_record_path(library), _comment(digest, data))
+        return BuildResult(library, True, time.perf_counter() - t0)
+
+
+def _compile(source_text, command, libs, library, name):
+    """The binary compiled from ``source_text`` in a temporary folder next to ``library``."""
+    folder = library.parent
     folder.mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(folder)        # left by builds that were killed
     with tempfile.TemporaryDirectory(prefix=f".{library.name}.{os.getpid()}.",
                                      suffix=".partial", dir=folder) as work:
         source = Path(work) / "batch.c"
-        source.write_text(files["batch.c"])
+        source.write_text(source_text)
         binary = Path(work) / library.name
         try:
-            proc = subprocess.run([*command, str(source), "-o", str(binary), "-lm"],
+            proc = subprocess.run([*command, str(source), "-o", str(binary), *libs],
                                   capture_output=True, text=True, check=False)
         except OSError as exc:
-            raise UserError(f"cannot run the C compiler {cc}: {exc}") from None
+            raise UserError(f"cannot run the C compiler {command[0]}: {exc}") from None
         if proc.returncode != 0:
             message = " | ".join(s for s in proc.stderr.splitlines() if s.strip())[:2000]
-            raise UserError(f"compiling the batch evaluation of {fn.name()!r} failed: "
-                            f"{Path(cc).name} exited with status {proc.returncode}: {message}")
-        data = binary.read_bytes()
-    with atomic_path(library) as tmp:
-        tmp.write_bytes(data)
-    write_text(_record_path(library), _comment(digest, data))
-    return BuildResult(library, True, time.perf_counter() - t0)
+            raise UserError(f"compiling the batch evaluation of {name!r} failed: "
+                            f"{Path(command[0]).name} exited with status {proc.returncode}: "
+                            f"{message}")
+        return binary.read_bytes()
 
 
 _P_DOUBLE, _P_LONG = ctypes.POINTER(ctypes.c_void_p), ctypes.POINTER(ctypes.c_long)
@@ -244,7 +429,9 @@ def _load(library):
     entry = getattr(lib, ENTRY)
     entry.argtypes = [ctypes.c_long, _P_DOUBLE, _P_LONG, _P_DOUBLE, _P_LONG]
     entry.restype = ctypes.c_int
-    return lib, entry
+    vector = getattr(lib, VECTOR_ENTRY)
+    vector.argtypes, vector.restype = [], ctypes.c_int
+    return lib, entry, bool(vector())
 
 
 BACKENDS = ("c", "numpy")
@@ -263,11 +450,20 @@ class BatchFunction:
         ``"c"``: compile (:func:`compiled_library`); ``"numpy"``: the numpy evaluation;
         None (default): ``"c"`` when a C compiler is available, otherwise ``"numpy"``
         (a compiler that fails also falls back, with a warning).
+    exact : bool, optional
+        Compiled, evaluate the sines and cosines with the C library's scalar functions,
+        so that the results are CasADi's own evaluation's to the bit. Default False: glibc's
+        vector sine and cosine when the processor has AVX2 (see :attr:`vector_trig`).
 
     Attributes
     ----------
     backend : str
         The evaluation in use, ``"c"`` or ``"numpy"``.
+    vector_trig : bool
+        Whether the sines and cosines are glibc's vector functions (libmvec, within 4 units
+        in the last place of the scalar ones per glibc's manual, so the results may differ
+        from CasADi's evaluation in their last bits); False for exact evaluation, numpy, a
+        function without sines or cosines, or a processor without AVX2.
     build : toolbox.fmi.build.BuildResult or None
         The compiled library, whether it was compiled now and the seconds the build (or
         the cache check) took; None for numpy.
@@ -283,7 +479,7 @@ class BatchFunction:
         ``backend="c"`` without a C compiler, or its compilation failed.
     """
 
-    def __init__(self, fn, chunk=CHUNK, backend=None):
+    def __init__(self, fn, chunk=CHUNK, backend=None, exact=False):
         if fn.is_a("MXFunction"):
             fn = fn.expand()
         if not fn.is_a("SXFunction"):
@@ -291,11 +487,11 @@ class BatchFunction:
         if backend not in (None, *BACKENDS):
             raise ValueError(f"backend: expected None, 'c' or 'numpy', found {backend!r}")
         self.fn, self.chunk = fn, max(1, int(chunk))
-        self.build, self.fallback, self._entry = None, None, None
+        self.build, self.fallback, self._entry, self.vector_trig = None, None, None, False
         if backend != "numpy":
             try:
-                self.build = compiled_library(fn)
-                self._lib, self._entry = _load(self.build.path)
+                self.build = compiled_library(fn, vector_trig=not exact)
+                self._lib, self._entry, self.vector_trig = _load(self.build.path)
             except (UserError, OSError) as exc:
                 if backend == "c":
                     raise

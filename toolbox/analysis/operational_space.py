@@ -79,19 +79,23 @@ def _sigma_expression(fk, S):
     return ca.Function("pqn_sigmas", [q], [ca.cse(ca.sqrt(var))], ["q"], ["sigma"])
 
 
-def sigma_function(kinematics, joint_covariance):
+def sigma_function(kinematics, joint_covariance, exact=False):
     """``q -> sigma`` of every operational coordinate, for many configurations at once.
 
     :func:`sigma_expression` evaluated by :class:`toolbox.analysis.batch.BatchFunction`
     (compiled C over all configurations, or numpy without a C compiler): the same for every
-    robot, ``expressions`` kinematics included. Built once per forward map and covariance
-    (cached; the compiled library also across processes, in the build cache).
+    robot, ``expressions`` kinematics included. Built once per forward map, covariance and
+    ``exact`` (cached; the compiled library also across processes, in the build cache).
 
     Parameters
     ----------
     kinematics : toolbox.models.kinematics.Kinematics
     joint_covariance : array_like, shape (n, n)
         Joint error covariance [rad^2 or m^2].
+    exact : bool, optional
+        Compiled, use the C library's scalar sine and cosine, so that the sigmas are
+        CasADi's own evaluation's to the bit; by default glibc's vector ones where
+        available (the last bits may differ, see ``BatchFunction``'s ``vector_trig``).
 
     Returns
     -------
@@ -100,16 +104,16 @@ def sigma_function(kinematics, joint_covariance):
     """
     S = np.asarray(joint_covariance, dtype=float)
     # the serialized forward map identifies it exactly (every constant to the bit)
-    return _sigma_function(kinematics.fk.serialize(), S.tobytes(), S.shape)
+    return _sigma_function(kinematics.fk.serialize(), S.tobytes(), S.shape, bool(exact))
 
 
 @lru_cache(maxsize=64)
-def _sigma_function(fk, covariance, shape):
+def _sigma_function(fk, covariance, shape, exact):
     S = np.frombuffer(covariance, dtype=float).reshape(shape)
-    return BatchFunction(_sigma_expression(ca.Function.deserialize(fk), S))
+    return BatchFunction(_sigma_expression(ca.Function.deserialize(fk), S), exact=exact)
 
 
-def sigma_grid(kinematics, q, joint_covariance):
+def sigma_grid(kinematics, q, joint_covariance, exact=False):
     """PQN standard deviation of each operational coordinate over many configurations.
 
     Equal to ``sigmas(kinematics.jacobian(q), joint_covariance)`` up to rounding, without
@@ -122,6 +126,8 @@ def sigma_grid(kinematics, q, joint_covariance):
         Configurations [rad or m].
     joint_covariance : array_like, shape (n, n)
         Joint error covariance [rad^2 or m^2].
+    exact : bool, optional
+        See :func:`sigma_function`.
 
     Returns
     -------
@@ -132,7 +138,7 @@ def sigma_grid(kinematics, q, joint_covariance):
     if q.ndim != 2 or q.shape[1] != kinematics.n:
         raise ValueError(f"q: expected configurations of shape (N, {kinematics.n}), found "
                          f"shape {q.shape}")
-    return sigma_function(kinematics, joint_covariance)(q)[0]
+    return sigma_function(kinematics, joint_covariance, exact)(q)[0]
 
 
 def a_coefficients(J):

@@ -52,10 +52,10 @@ def with_derivatives(sx, h2):
     return np.moveaxis(out, 0, -1)
 
 
-def theory_sigmas(kinematics, covariance, q):
+def theory_sigmas(kinematics, covariance, q, exact=False):
     """PQN sigma of each operational coordinate for every configuration in q, shape (N, m),
-    by the generic path."""
-    return operational_space.sigma_grid(kinematics, q, covariance)
+    by the generic path (``exact``: with the C library's scalar sine and cosine)."""
+    return operational_space.sigma_grid(kinematics, q, covariance, exact)
 
 
 def theory_grid(kinematics, covariance, q, h2):
@@ -119,8 +119,8 @@ def setup_times(design, covariance):
     t0 = time.perf_counter()
     evaluator = BatchFunction(fn)
     cached = time.perf_counter() - t0
-    return {"backend": evaluator.backend, "setup_symbolic_s": symbolic,
-            "setup_build_s": build, "setup_from_cache_s": cached}
+    return {"backend": evaluator.backend, "vector_trig": evaluator.vector_trig,
+            "setup_symbolic_s": symbolic, "setup_build_s": build, "setup_from_cache_s": cached}
 
 
 def monte_carlo_sigma_v(design, q0, sys, n_samples, seed=0):
@@ -147,13 +147,15 @@ def bench(n_configs=100_000, repeats=11):
     q = rng.uniform([-1.0, -0.5, -0.2], [1.0, 1.0, 1.2], (n_configs, 3))
     kin, cov = d.kinematics(), joint_space.pqn_covariance(d.resolutions)
     setup = setup_times(d, cov)
-    times, (ours, peer, ours_grid, peer_grid) = _interleaved(
+    times, (ours, peer, ours_grid, peer_grid, ours_exact) = _interleaved(
         [lambda: theory_sigmas(kin, cov, q), lambda: numpy_peer_sigmas(d, q),
-         lambda: theory_grid(kin, cov, q, h2), lambda: numpy_peer_grid(d, q, h2)], repeats)
+         lambda: theory_grid(kin, cov, q, h2), lambda: numpy_peer_grid(d, q, h2),
+         lambda: theory_sigmas(kin, cov, q, exact=True)], repeats)
     med = [statistics.median(t) for t in times]
     t_theory, t_peer = med[0], med[1]
     ratios = [p / g for p, g in zip(times[1], times[0])]
     grid_ratios = [p / g for p, g in zip(times[3], times[2])]
+    exact_ratios = [p / g for p, g in zip(times[1], times[4])]
     peer_diff = float(max(np.max(np.abs(ours - peer) / np.abs(peer)),
                           np.max(np.abs(ours_grid - peer_grid) / np.abs(peer_grid))))
     q0 = np.array([0.1, 0.2, 0.3])
@@ -180,6 +182,10 @@ def bench(n_configs=100_000, repeats=11):
         "with_derivatives_ratio": med[3] / med[2],
         "with_derivatives_ratio_spread": (min(grid_ratios), max(grid_ratios)),
         "n_filters": len(h2),
+        "exact_theory_median_s": med[4],
+        "exact_ratio": t_peer / med[4],
+        "exact_ratio_spread": (min(exact_ratios), max(exact_ratios)),
+        "exact_max_relative_difference": float(np.max(np.abs(ours - ours_exact) / ours_exact)),
         "numpy_peer_max_relative_difference": peer_diff,
         "monte_carlo_samples": n_mc,
         "monte_carlo_median_s": t_mc,
@@ -203,7 +209,8 @@ def format_result(r):
         f"configurations, medians of {r['repeats']} interleaved runs (min..max)",
         f"  setup, once per design (not in the times below): kinematics and symbolic sigmas "
         f"{r['setup_symbolic_s']*1e3:.0f} ms; {build}; from the build cache "
-        f"{r['setup_from_cache_s']*1e3:.0f} ms; evaluation: {r['backend']}",
+        f"{r['setup_from_cache_s']*1e3:.0f} ms; evaluation: {r['backend']}"
+        f"{', vector sin/cos' if r['vector_trig'] else ''}",
         f"  sigmas, generic path: {ms(r['theory_median_s'])} ms "
         f"({ms(r['theory_spread_s'][0])}..{ms(r['theory_spread_s'][1])}) = "
         f"{r['configurations_per_s']:.3g} configurations/s",
@@ -219,6 +226,10 @@ def format_result(r):
         f"{r['with_derivatives_ratio']:.2f}x ({r['with_derivatives_ratio_spread'][0]:.2f}.."
         f"{r['with_derivatives_ratio_spread'][1]:.2f}); max difference "
         f"{r['numpy_peer_max_relative_difference']:.1e} relative",
+        f"  generic path with the scalar sin/cos (exact: CasADi's bits): "
+        f"{ms(r['exact_theory_median_s'])} ms, peer / exact {r['exact_ratio']:.2f}x "
+        f"({r['exact_ratio_spread'][0]:.2f}..{r['exact_ratio_spread'][1]:.2f}); vector vs "
+        f"exact {r['exact_max_relative_difference']:.1e} relative",
         f"  Monte Carlo at one configuration ({r['monte_carlo_samples']} samples): "
         f"{ms(r['monte_carlo_median_s'])} ms, sigma_v_x {r['monte_carlo_sigma_v_x']:.4g} "
         f"vs theory {r['theory_sigma_v_x']:.4g} m/s ({100*r['monte_carlo_relative_difference']:+.1f} %)",
