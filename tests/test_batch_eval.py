@@ -65,6 +65,9 @@ def test_every_operation_matches_casadi(backend):
             np.testing.assert_array_equal(g, r)
         else:
             np.testing.assert_allclose(g, r, rtol=rtol, atol=atol)
+    for k in (0, 5, BLOCK + 3, n - 1):             # a point's bits do not depend on its place
+        for g, alone in zip(got, batch(X[k:k + 1], Y[k:k + 1])):
+            np.testing.assert_array_equal(g[k], alone[0])
 
 
 def test_split_around_sines_and_cosines_computes_the_same():

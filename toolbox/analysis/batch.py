@@ -3,26 +3,34 @@
 CasADi's ``Function.map`` runs the function's instruction list once per point in its
 virtual machine; over 10^5 configurations that costs far more than the arithmetic.
 :class:`BatchFunction` evaluates the same instruction list over all the points in one of
-two ways (nothing is specific to a robot: any SX function, for instance the Jacobian of a
+these ways (nothing is specific to a robot: any SX function, for instance the Jacobian of a
 design's ``expressions`` kinematics, goes through the same path):
 
-``"c"``, when a C compiler is available
+compiled C (``backend="c"``, the default when a C compiler is available)
     CasADi's ``CodeGenerator`` writes the function as C (:func:`toolbox.fmi.ccode.generate_c`,
     without the NULL tests of the argument pointers, which a loop that passes every pointer
     does not need), followed by a loop over the points (:func:`loop_source`). gcc builds it
-    with the FMUs' flags (``-O2``, no fast-math, no floating-point contraction) into a shared
-    object in ``batch/`` of the build cache (:func:`compiled_library`, reused under the FMU
-    build's integrity rules), and one ctypes call evaluates every point, reading the inputs
-    from and writing the outputs into the numpy arrays in place. The operations and their
-    order are CasADi's and the elementary functions the same C library's, so the results are
-    those of CasADi's own evaluation; the speed over numpy comes from doing a point's whole
-    instruction list in registers and from gcc making a sine and a cosine of one angle one
-    ``sincos`` call (the same two values, at little more than the price of one).
-``"numpy"``, the fallback without a C compiler
+    with the FMUs' flags (``-O2``, no fast-math, no floating-point contraction: IEEE
+    arithmetic, operations in CasADi's order) into a shared object in ``batch/`` of the build
+    cache (:func:`compiled_library`, reused under the FMU build's integrity rules), and one
+    ctypes call evaluates every point, reading the inputs from and writing the outputs into
+    the numpy arrays in place.
+
+    By default the function is split around its sines and cosines (:func:`split_trig`):
+    for a block of points the loop computes their angles, then all the sines and cosines of
+    the block with glibc's vector functions (libmvec, four per call with AVX2, checked at run
+    time), then the rest. Sines and cosines are most of the work in kinematics (a scalar
+    ``sin`` costs about 10 ns, some 30 multiplications) and the vector ones take about an
+    eighth of that; they are within 4 units in the last place of the scalar ones (glibc's
+    manual), so the results may differ from CasADi's evaluation in the last bits (about
+    1e-15 relative for the Phantom's sigmas). ``exact=True`` keeps the C library's scalar
+    functions, point by point: then the results are CasADi's own evaluation's, bit for bit
+    (the tests check every operation).
+numpy (``backend="numpy"``, the fallback without a C compiler)
     Each instruction becomes one numpy ufunc call on a *chunk* of points (the chunk keeps the
     work vectors in the processor's cache). The same operations with the same operands in
     the same order, so results agree with CasADi's evaluation to the rounding of the
-    elementary functions (numpy's ``sin``, ``exp`` .. may differ from the C library's in the
+    elementary functions (numpy's ``erf``, ``tanh`` .. may differ from the C library's in the
     last bit).
 """
 
@@ -146,31 +154,50 @@ int {entry}(long n, const casadi_real* const* in, const long* in_step,
 
 _VECTOR = """
 /* Blocks of points in three passes: the angles of every sine and cosine (tics_angles), the
-   sines and cosines of the whole block (glibc's vector functions, libmvec, when the processor
-   has AVX2; the scalar ones otherwise), and the rest of the function (tics_core, which takes
-   the sines and cosines as two more inputs). */
-#pragma omp declare simd notinbranch
-extern double sin(double);
-#pragma omp declare simd notinbranch
-extern double cos(double);
+   sines and cosines of the whole block (glibc's vector functions of its vector ABI, libmvec,
+   four at a time, when the processor has AVX2; the scalar ones otherwise), and the rest of
+   the function (tics_core, which takes the sines and cosines as two more inputs). Every
+   angle goes through the same four-lane function, padded with zeros, so a point's result
+   does not depend on its place in the block. */
+#include <string.h>
 
 #define N_SIN {n_sin}
 #define N_COS {n_cos}
 #define BLOCK {block}
+/* room for the padding of each array to a multiple of four */
+#define PAD 4
+
+/* four doubles in one AVX register, the argument and result of the vector functions */
+typedef double tics_v4 __attribute__((vector_size(32)));
+__attribute__((target("avx2"))) tics_v4 _ZGVdN4v_sin(tics_v4 x);
+__attribute__((target("avx2"))) tics_v4 _ZGVdN4v_cos(tics_v4 x);
 
 __attribute__((target("avx2")))
-static void trig_avx2(const double* a, double* s, long n_s, double* c, long n_c) {{
+static void trig_avx2(double* a, double* s, long n_s, double* c, long n_c) {{
+    tics_v4 x;
     long j;
-#pragma omp simd
-    for (j = 0; j < n_s; j++) s[j] = sin(a[j]);
-#pragma omp simd
-    for (j = 0; j < n_c; j++) c[j] = cos(a[n_s + j]);
+
+    for (j = n_s; j % 4; j++) a[j] = 0.0;
+    for (j = 0; j < n_s; j += 4) {{
+        memcpy(&x, a + j, sizeof x);
+        x = _ZGVdN4v_sin(x);
+        memcpy(s + j, &x, sizeof x);
+    }}
+    a += n_s + PAD;
+    for (j = n_c; j % 4; j++) a[j] = 0.0;
+    for (j = 0; j < n_c; j += 4) {{
+        memcpy(&x, a + j, sizeof x);
+        x = _ZGVdN4v_cos(x);
+        memcpy(c + j, &x, sizeof x);
+    }}
 }}
 
-static void trig_scalar(const double* a, double* s, long n_s, double* c, long n_c) {{
+static void trig_scalar(double* a, double* s, long n_s, double* c, long n_c) {{
     long j;
+
     for (j = 0; j < n_s; j++) s[j] = sin(a[j]);
-    for (j = 0; j < n_c; j++) c[j] = cos(a[n_s + j]);
+    a += n_s + PAD;
+    for (j = 0; j < n_c; j++) c[j] = cos(a[j]);
 }}
 
 static int vector_trig(void) {{
@@ -190,9 +217,9 @@ int {entry}(long n, const casadi_real* const* in, const long* in_step,
     casadi_real* res[{sz_res}];
     casadi_int iw[{sz_iw}];
     casadi_real w[{sz_w}];
-    /* per block: the angles, sines first (point after point), then the cosines */
-    casadi_real angle[BLOCK * (N_SIN + N_COS)], sine[BLOCK * N_SIN + 1],
-        cosine[BLOCK * N_COS + 1];
+    /* per block: the angles of the sines (point after point), PAD, those of the cosines */
+    casadi_real angle[BLOCK * (N_SIN + N_COS) + 2 * PAD], sine[BLOCK * N_SIN + PAD],
+        cosine[BLOCK * N_COS + PAD];
     int vector = vector_trig();
     long k0, k, m;
     int i;
@@ -204,7 +231,7 @@ int {entry}(long n, const casadi_real* const* in, const long* in_step,
         for (k = 0; k < m; k++) {{
             for (i = 0; i < {n_in}; i++) arg[i] = in[i] + (k0 + k) * in_step[i];
             res[0] = angle + k * N_SIN;
-            res[1] = angle + m * N_SIN + k * N_COS;
+            res[1] = angle + m * N_SIN + PAD + k * N_COS;
             if (tics_angles(arg, res, iw, w, 0)) return 1;
         }}
         if (vector) trig_avx2(angle, sine, m * N_SIN, cosine, m * N_COS);
@@ -302,9 +329,9 @@ def loop_source(fn, vector_trig=False):
         An SX function.
     vector_trig : bool, optional
         Split ``fn`` around its sines and cosines (:func:`split_trig`) and evaluate them
-        for blocks of points with glibc's vector functions (compile with ``-fopenmp-simd``
-        and link ``-lmvec``). Without sines or cosines, or when False (default), the
-        function is evaluated point by point as generated.
+        for blocks of points with glibc's vector functions (link ``-lmvec``). Without
+        sines or cosines, or when False (default), the function is evaluated point by
+        point as generated.
 
     Returns
     -------
@@ -379,9 +406,8 @@ def compiled_library(fn, folder=None, vector_trig=True):
     variants = [True, False] if vector_trig else [False]
     for vector in variants:
         files = {"batch.c": loop_source(fn, vector)}
-        flags = [*CFLAGS, "-fopenmp-simd"] if vector else list(CFLAGS)
         libs = ["-lmvec", "-lm"] if vector else ["-lm"]
-        command = [cc, *flags]
+        command = [cc, *CFLAGS]
         digest = _build_hash(files, [*command, *libs])
         library = folder / f"{fn.name()}-{digest[:16]}.so"
         if _cached_ok(library, digest):
