@@ -112,6 +112,10 @@ def test_without_a_compiler_numpy_takes_over(monkeypatch):
                                rtol=1e-15)
     with pytest.raises(UserError, match="tics-no-such-compiler"):
         BatchFunction(fn, backend="c")
+    monkeypatch.setenv("CC", "false")                # a compiler that fails: said, not hidden
+    with pytest.warns(RuntimeWarning, match="falls back to numpy: compiling"):
+        failed = BatchFunction(fn)
+    assert failed.backend == "numpy" and "exited with status 1" in failed.fallback
 
 
 @pytest.mark.parametrize("backend", ["numpy", "vector C"])

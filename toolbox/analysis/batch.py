@@ -515,20 +515,32 @@ class BatchFunction:
         self.fn, self.chunk = fn, max(1, int(chunk))
         self.build, self.fallback, self._entry, self.vector_trig = None, None, None, False
         if backend != "numpy":
-            try:
-                self.build = compiled_library(fn, vector_trig=not exact)
-                self._lib, self._entry, self.vector_trig = _load(self.build.path)
-            except (UserError, OSError) as exc:
-                if backend == "c":
-                    raise
-                self.build, self.fallback = None, str(exc)
-                if "not found on PATH" not in self.fallback:
-                    warnings.warn(f"batch evaluation of {fn.name()!r} falls back to numpy: "
-                                  f"{exc}", RuntimeWarning, stacklevel=2)
+            self._compile(backend == "c", exact)
         self.backend = "numpy" if self._entry is None else "c"
         if self.backend == "numpy":
             self.program = _program(fn)
             self.n_work = fn.sz_w()
+
+    def _compile(self, required, exact):
+        """Build and load the C evaluation; without it, record why (``required``: raise)."""
+        from toolbox.fmi.build import _compiler
+
+        try:
+            _compiler()
+        except UserError as exc:     # no compiler: numpy is the documented fallback
+            if required:
+                raise
+            self.fallback = str(exc)
+            return
+        try:
+            self.build = compiled_library(self.fn, vector_trig=not exact)
+            self._lib, self._entry, self.vector_trig = _load(self.build.path)
+        except (UserError, OSError) as exc:   # a compiler that fails, a library not loaded
+            if required:
+                raise
+            self.build, self.fallback = None, str(exc)
+            warnings.warn(f"batch evaluation of {self.fn.name()!r} falls back to numpy: "
+                          f"{exc}", RuntimeWarning, stacklevel=3)
 
     def __call__(self, *args):
         """Evaluate at N points.
