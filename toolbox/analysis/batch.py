@@ -415,7 +415,7 @@ def compiled_library(fn, folder=None, vector_trig=True):
         try:
             data = _compile(files["batch.c"], command, libs, library, fn.name())
         except UserError:
-            if vector is variants[-1]:
+            if vector == variants[-1]:
                 raise
             continue
         with atomic_path(library) as tmp:
