@@ -1,5 +1,5 @@
 """One spec, three views: the modelDescription.xml value references, the generated C
-switch tables and the Python evaluation of the CasADi functions agree."""
+value-reference table and the Python evaluation of the CasADi functions agree."""
 
 import re
 
@@ -15,9 +15,10 @@ from toolbox.fmi.xml import base_units
 
 
 def _c_cases(model):
-    """value reference -> variable name from the generated model.c switch statements."""
+    """value reference -> variable name from the generated model.c table ``vars``."""
     text = generate_sources(model, "2")["sources/model.c"]
-    return {int(vr): name for vr, name in re.findall(r"case (\d+): .*?/\* (\w+) \*/", text)}
+    return {int(vr): name for vr, name in re.findall(r"\[(\d+)\] = \{.*?\}, /\* (\w+) \*/",
+                                                      text)}
 
 
 def test_xml_and_c_tables_name_the_same_value_references():
@@ -29,7 +30,7 @@ def test_xml_and_c_tables_name_the_same_value_references():
             xml = {v.valueReference: v.name for v in md.modelVariables
                    if v.causality != "independent"}
             assert xml == {v.vr: v.name for v in iface.variables}
-            # every XML variable has a case in the C getters (time is case 0)
+            # every XML variable has an entry in the C table (time is entry 0)
             assert {vr: cases[vr] for vr in xml} == xml
             types = {v.name: v.type for v in md.modelVariables}
             for fv in iface.variables:

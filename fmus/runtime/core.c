@@ -2,6 +2,7 @@
  * parameter checks and FMU state.  See runtime.h. */
 #include "runtime.h"
 
+#include <limits.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -39,10 +40,8 @@ void rt_logf(rt_instance *inst, int status, const char *fmt, ...)
     inst->log(inst, status, status == RT_ERROR ? "logStatusError" : "logAll", message);
 }
 
-int rt_allowed(rt_instance *inst, const char *function, int modes)
+int rt_refused(rt_instance *inst, const char *function)
 {
-    if (inst->dyn.mode & modes)
-        return 1;
     rt_logf(inst, RT_ERROR, "%s: not allowed in %s", function, mode_name(inst->dyn.mode));
     return 0;
 }
@@ -147,11 +146,6 @@ int rt_release(rt_instance *inst)
     return found;
 }
 
-int rt_live(const rt_instance *inst)
-{
-    return inst && inst->magic == RT_INSTANCE_MAGIC;
-}
-
 rt_instance *rt_new(const rt_model *m, const char *name, rt_log_fn log, void *api,
                     int logging_on)
 {
@@ -239,14 +233,17 @@ int rt_enter_init(rt_instance *inst)
 /* The model sees every input delayed by p[p_delay] seconds: linear interpolation in the
  * history of (t_k, u_k) recorded at each communication point, the current inputs being the
  * newest sample.  Before the first sample the first value is held. */
-static int effective_input(rt_instance *inst, const double *u, double *ueff)
+/* The inputs the model sees: inst->u itself without delay (no copy), else the delayed
+ * inputs in inst->ueff; NULL on error (logged). */
+static const double *effective_input(rt_instance *inst)
 {
     const rt_model *m = inst->model;
     int nu = m->nu;
     double d = m->p_delay >= 0 ? inst->p[m->p_delay] : 0.0;
-    memcpy(ueff, u, (size_t)nu * sizeof(double));
+    const double *u = inst->u;
+    double *ueff = inst->ueff;
     if (d == 0.0)
-        return RT_OK;
+        return u;
     double tq = inst->dyn.t - d, t_new = inst->dyn.t;
     const double *u_new = u;
     int n = inst->dyn.hist_n;
@@ -262,7 +259,7 @@ static int effective_input(rt_instance *inst, const double *u, double *ueff)
             if (fabs(a - 1.0) < 1e-9) a = 1.0;
             for (int i = 0; i < nu; i++)
                 ueff[i] = (1.0 - a) * u_old[i] + a * u_new[i];
-            return RT_OK;
+            return ueff;
         }
         t_new = t_old;
         u_new = u_old;
@@ -270,10 +267,10 @@ static int effective_input(rt_instance *inst, const double *u, double *ueff)
     if (n == RT_HISTORY) {
         rt_logf(inst, RT_ERROR, "delay %g s is longer than the %d kept input samples",
                 d, RT_HISTORY - 1);
-        return RT_ERROR;
+        return NULL;
     }
     memcpy(ueff, u_new, (size_t)nu * sizeof(double));
-    return RT_OK;
+    return ueff;
 }
 
 static void push_history(rt_instance *inst)
@@ -347,9 +344,10 @@ static int initial_state(rt_instance *inst)
     const rt_model *m = inst->model;
     if (!m->has_x0)
         return RT_OK;
-    if (effective_input(inst, inst->u, inst->ueff) != RT_OK)
+    const double *u = effective_input(inst);
+    if (!u)
         return RT_ERROR;
-    if (m->x0(inst, inst->ueff, inst->x) != 0) {
+    if (m->x0(inst, u, inst->x) != 0) {
         rt_logf(inst, RT_ERROR, "evaluation of the initial state failed");
         return RT_ERROR;
     }
@@ -361,9 +359,10 @@ static int compute_outputs(rt_instance *inst)
     const rt_model *m = inst->model;
     if (inst->dyn.outputs_valid)
         return RT_OK;
-    if (effective_input(inst, inst->u, inst->ueff) != RT_OK)
+    const double *u = effective_input(inst);
+    if (!u)
         return RT_ERROR;
-    if (m->h(inst, inst->x, inst->ueff, inst->dyn.h, inst->y) != 0) {
+    if (m->h(inst, inst->x, u, inst->dyn.h, inst->y) != 0) {
         rt_logf(inst, RT_ERROR, "evaluation of the outputs failed");
         return RT_ERROR;
     }
@@ -394,11 +393,18 @@ fail:
 }
 
 /* ------------------------------------------------------------------ stepping */
+/* max(a, |v|) ignoring a NaN v, as fmax does for a finite a, without the libm call */
+static double max_with(double a, double v)
+{
+    v = fabs(v);
+    return v > a ? v : a;
+}
+
 static double max_abs(const double *v, int n)
 {
     double a = 0.0;
     for (int i = 0; i < n; i++)
-        a = fmax(a, fabs(v[i]));
+        a = max_with(a, v[i]);
     return a;
 }
 
@@ -414,8 +420,8 @@ static int unstable_substep(rt_instance *inst, const double *k1, const double *k
 {
     double rate = max_abs(k1, nx), d21 = 0.0, d32 = 0.0;
     for (int i = 0; i < nx; i++) {
-        d21 = fmax(d21, fabs(k2[i] - k1[i]));
-        d32 = fmax(d32, fabs(k3[i] - k2[i]));
+        d21 = max_with(d21, k2[i] - k1[i]);
+        d32 = max_with(d32, k3[i] - k2[i]);
     }
     int grew = rate > 0.0 && rate >= 2.0 * inst->dyn.last_rate && inst->dyn.last_rate > 0.0;
     int stiff = d21 > 0.0 && 2.0 * d32 > RT_RK4_LIMIT * d21;
@@ -424,7 +430,17 @@ static int unstable_substep(rt_instance *inst, const double *k1, const double *k
     return inst->dyn.unstable_substeps >= RT_UNSTABLE_SUBSTEPS;
 }
 
-static int rk4(rt_instance *inst, double h)
+static int diverged(rt_instance *inst, double dt, long nsub)
+{
+    rt_logf(inst, RT_ERROR, "doStep: RK4 diverges at t = %g: the substep %g s is too long for "
+            "the fastest mode of this model; increase n_substeps (now %ld) or shorten the "
+            "communication step", inst->dyn.t, dt, nsub);
+    return RT_ERROR;
+}
+
+/* Explicit RK4 with nsub substeps. A model's generated substep does the four stages in
+ * one function; f evaluated stage by stage is the general path (and the fallback). */
+static int rk4(rt_instance *inst, double h, const double *u)
 {
     const rt_model *m = inst->model;
     int nx = m->nx;
@@ -437,8 +453,18 @@ static int rk4(rt_instance *inst, double h)
     double dt = h / (double)nsub;
     double *k1 = inst->rk, *k2 = k1 + nx, *k3 = k2 + nx, *k4 = k3 + nx, *xs = k4 + nx;
     double *x = inst->x;
-    const double *u = inst->ueff;
     for (long s = 0; s < nsub; s++) {
+        int fused = m->substep ? m->substep(inst, x, u, dt, k1, xs) : -1;
+        if (fused > 0) {
+            rt_logf(inst, RT_ERROR, "evaluation of the derivatives failed");
+            return RT_ERROR;
+        }
+        if (fused == 0) {
+            if (unstable_substep(inst, k1, k2, k3, nx))
+                return diverged(inst, dt, nsub);
+            memcpy(x, xs, (size_t)nx * sizeof(double));
+            continue;
+        }
         int err = m->f(inst, x, u, dt, k1);
         for (int i = 0; i < nx; i++) xs[i] = x[i] + 0.5 * dt * k1[i];
         err |= m->f(inst, xs, u, dt, k2);
@@ -450,12 +476,8 @@ static int rk4(rt_instance *inst, double h)
             rt_logf(inst, RT_ERROR, "evaluation of the derivatives failed");
             return RT_ERROR;
         }
-        if (unstable_substep(inst, k1, k2, k3, nx)) {
-            rt_logf(inst, RT_ERROR, "doStep: RK4 diverges at t = %g: the substep %g s is too "
-                    "long for the fastest mode of this model; increase n_substeps (now %ld) "
-                    "or shorten the communication step", inst->dyn.t, dt, nsub);
-            return RT_ERROR;
-        }
+        if (unstable_substep(inst, k1, k2, k3, nx))
+            return diverged(inst, dt, nsub);
         for (int i = 0; i < nx; i++)
             x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
     }
@@ -475,16 +497,17 @@ int rt_do_step(rt_instance *inst, double t, double h)
                 "%.17g", t, inst->dyn.t);
         return RT_ERROR;
     }
-    if (effective_input(inst, inst->u, inst->ueff) != RT_OK)
+    const double *u = effective_input(inst);
+    if (!u)
         goto fail;
     if (m->continuous) {
-        if (rk4(inst, h) != RT_OK)
+        if (rk4(inst, h, u) != RT_OK)
             goto fail;
     } else {
         /* discrete models use the RK scratch for x_next; f gets the same dt as the h that
          * produced this sample's outputs (the previous step size, 0 at the first sample) */
         double *next = inst->rk;
-        if (m->f(inst, inst->x, inst->ueff, inst->dyn.h, next) != 0) {
+        if (m->f(inst, inst->x, u, inst->dyn.h, next) != 0) {
             rt_logf(inst, RT_ERROR, "evaluation of the state update failed");
             goto fail;
         }
@@ -561,44 +584,146 @@ int rt_get_output(rt_instance *inst, int index, double *value)
     return RT_OK;
 }
 
-int rt_get_real(rt_instance *inst, unsigned vr, double *value)
+/* the variable named by vr if it has this type, else NULL */
+static inline const rt_var *variable(const rt_instance *inst, unsigned vr, int type)
 {
-    return inst->model->get_real(inst, vr, value);
+    const rt_model *m = inst->model;
+    if (vr >= m->n_vars)
+        return NULL;
+    const rt_var *v = &m->vars[vr];
+    return v->kind != RT_NONE && v->type == type ? v : NULL;
 }
 
-static const char *parameter_name(const rt_model *m, unsigned vr)
+static int integer_output(rt_instance *inst, int index, int *value)
 {
-    for (int i = 0; i < m->np; i++)
-        if (m->params[i].vr == vr)
-            return m->params[i].name;
-    return NULL;
+    double v;
+    if (rt_get_output(inst, index, &v) != RT_OK)
+        return RT_ERROR;
+    if (!(v >= INT_MIN && v <= INT_MAX)) {
+        rt_logf(inst, RT_ERROR, "integer output %d = %g does not fit a 32-bit integer",
+                index, v);
+        return RT_ERROR;
+    }
+    *value = (int)lround(v);
+    return RT_OK;
 }
 
-int rt_set_real(rt_instance *inst, unsigned vr, double value)
+static inline int get_real(rt_instance *inst, unsigned vr, double *value)
 {
-    /* Every settable Real is an input or a parameter of a physical model: a NaN or an
-     * infinity has no meaning there (an encoder would turn a NaN position into count 0),
-     * so it is refused here, for every model, before the generated setter sees it. */
+    const rt_var *v = variable(inst, vr, RT_REAL);
+    /* the common case first: an output already computed for this step */
+    if (v && v->kind == RT_OUTPUT && inst->dyn.outputs_valid && inst->dyn.mode == RT_STEP) {
+        *value = inst->y[v->index];
+        return RT_OK;
+    }
+    if (!v)
+        return rt_unknown_vr(inst, "Real get", vr);
+    switch (v->kind) {
+    case RT_TIME: *value = inst->dyn.t; return RT_OK;
+    case RT_INPUT: *value = inst->u[v->index]; return RT_OK;
+    case RT_OUTPUT: return rt_get_output(inst, v->index, value);
+    default: *value = inst->p[v->index]; return RT_OK;
+    }
+}
+
+/* Every settable Real is an input or a parameter of a physical model: a NaN or an
+ * infinity has no meaning there (an encoder would turn a NaN position into count 0), so
+ * it is refused, for every model, before the value is stored. */
+static inline int set_real(rt_instance *inst, unsigned vr, double value)
+{
+    const rt_var *v = variable(inst, vr, RT_REAL);
     if (!isfinite(value)) {
-        const char *name = parameter_name(inst->model, vr);
-        if (name)
-            rt_logf(inst, RT_ERROR, "parameter %s = %g: expected a finite value", name, value);
+        const rt_model *m = inst->model;
+        if (vr < m->n_vars && m->vars[vr].kind == RT_PARAMETER)
+            rt_logf(inst, RT_ERROR, "parameter %s = %g: expected a finite value",
+                    m->params[m->vars[vr].index].name, value);
         else
             rt_logf(inst, RT_ERROR, "input with value reference %u = %g: expected a finite "
                     "value", vr, value);
         return RT_ERROR;
     }
-    return inst->model->set_real(inst, vr, value);
+    if (v && v->kind == RT_INPUT) {
+        /* rt_set_input's checks: the value is finite (above), the mode allows it */
+        if (!(inst->dyn.mode & (RT_INSTANTIATED | RT_INIT | RT_STEP)))
+            return rt_set_input(inst, v->index, value);
+        inst->u[v->index] = value;
+        inst->dyn.outputs_valid = 0;
+        return RT_OK;
+    }
+    if (v && v->kind == RT_PARAMETER)
+        return rt_set_parameter(inst, v->index, value, inst->model->params[v->index].name);
+    return rt_unknown_vr(inst, "Real set", vr);
+}
+
+static inline int get_integer(rt_instance *inst, unsigned vr, int *value)
+{
+    const rt_var *v = variable(inst, vr, RT_INTEGER);
+    if (!v)
+        return rt_unknown_vr(inst, "Integer get", vr);
+    if (v->kind == RT_OUTPUT)
+        return integer_output(inst, v->index, value);
+    *value = (int)inst->p[v->index];
+    return RT_OK;
+}
+
+static inline int set_integer(rt_instance *inst, unsigned vr, int value)
+{
+    const rt_var *v = variable(inst, vr, RT_INTEGER);
+    if (!v || v->kind == RT_OUTPUT)
+        return rt_unknown_vr(inst, "Integer set", vr);
+    return rt_set_parameter(inst, v->index, (double)value, inst->model->params[v->index].name);
+}
+
+int rt_get_real(rt_instance *inst, unsigned vr, double *value)
+{
+    return get_real(inst, vr, value);
+}
+
+int rt_set_real(rt_instance *inst, unsigned vr, double value)
+{
+    return set_real(inst, vr, value);
 }
 
 int rt_get_integer(rt_instance *inst, unsigned vr, int *value)
 {
-    return inst->model->get_integer(inst, vr, value);
+    return get_integer(inst, vr, value);
 }
 
 int rt_set_integer(rt_instance *inst, unsigned vr, int value)
 {
-    return inst->model->set_integer(inst, vr, value);
+    return set_integer(inst, vr, value);
+}
+
+int rt_get_reals(rt_instance *inst, const unsigned *vr, size_t n, double *values)
+{
+    for (size_t i = 0; i < n; i++)
+        if (get_real(inst, vr[i], &values[i]) != RT_OK)
+            return RT_ERROR;
+    return RT_OK;
+}
+
+int rt_set_reals(rt_instance *inst, const unsigned *vr, size_t n, const double *values)
+{
+    for (size_t i = 0; i < n; i++)
+        if (set_real(inst, vr[i], values[i]) != RT_OK)
+            return RT_ERROR;
+    return RT_OK;
+}
+
+int rt_get_integers(rt_instance *inst, const unsigned *vr, size_t n, int *values)
+{
+    for (size_t i = 0; i < n; i++)
+        if (get_integer(inst, vr[i], &values[i]) != RT_OK)
+            return RT_ERROR;
+    return RT_OK;
+}
+
+int rt_set_integers(rt_instance *inst, const unsigned *vr, size_t n, const int *values)
+{
+    for (size_t i = 0; i < n; i++)
+        if (set_integer(inst, vr[i], values[i]) != RT_OK)
+            return RT_ERROR;
+    return RT_OK;
 }
 
 /* ------------------------------------------------------------------ FMU state */

@@ -117,20 +117,14 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
                        fmi2Real value[])
 {
     BEGIN("fmi2GetReal", READABLE)
-    for (size_t i = 0; i < nvr; i++)
-        if (rt_get_real(inst, vr[i], &value[i]) != RT_OK)
-            return fmi2Error;
-    return fmi2OK;
+    return rt_get_reals(inst, vr, nvr, value) == RT_OK ? fmi2OK : fmi2Error;
 }
 
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Integer value[])
 {
     BEGIN("fmi2GetInteger", READABLE)
-    for (size_t i = 0; i < nvr; i++)
-        if (rt_get_integer(inst, vr[i], &value[i]) != RT_OK)
-            return fmi2Error;
-    return fmi2OK;
+    return rt_get_integers(inst, vr, nvr, value) == RT_OK ? fmi2OK : fmi2Error;
 }
 
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
@@ -153,20 +147,14 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
                        const fmi2Real value[])
 {
     BEGIN("fmi2SetReal", WRITABLE)
-    for (size_t i = 0; i < nvr; i++)
-        if (rt_set_real(inst, vr[i], value[i]) != RT_OK)
-            return fmi2Error;
-    return fmi2OK;
+    return rt_set_reals(inst, vr, nvr, value) == RT_OK ? fmi2OK : fmi2Error;
 }
 
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Integer value[])
 {
     BEGIN("fmi2SetInteger", WRITABLE)
-    for (size_t i = 0; i < nvr; i++)
-        if (rt_set_integer(inst, vr[i], value[i]) != RT_OK)
-            return fmi2Error;
-    return fmi2OK;
+    return rt_set_integers(inst, vr, nvr, value) == RT_OK ? fmi2OK : fmi2Error;
 }
 
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,

@@ -41,6 +41,15 @@ enum rt_mode {
 
 enum rt_type { RT_REAL = 0, RT_INTEGER = 1 };
 
+/* what a value reference names (the generated table rt_model.vars, indexed by it) */
+enum rt_kind { RT_NONE = 0, RT_TIME, RT_INPUT, RT_OUTPUT, RT_PARAMETER };
+
+typedef struct {
+    unsigned char kind;     /* rt_kind; RT_NONE: no variable has this value reference */
+    unsigned char type;     /* rt_type */
+    int index;              /* into u, y or p */
+} rt_var;
+
 typedef struct {
     const char *name;
     unsigned vr;
@@ -68,15 +77,20 @@ typedef struct {
     int (*f)(struct rt_instance *, const double *x, const double *u, double dt, double *out);
     int (*h)(struct rt_instance *, const double *x, const double *u, double dt, double *out);
     int (*x0)(struct rt_instance *, const double *u, double *out);
-    /* generated value-reference access; return RT_OK or RT_ERROR (after logging) */
-    int (*get_real)(struct rt_instance *, unsigned vr, double *value);
-    int (*set_real)(struct rt_instance *, unsigned vr, double value);
-    int (*get_integer)(struct rt_instance *, unsigned vr, int *value);
-    int (*set_integer)(struct rt_instance *, unsigned vr, int value);
+    /* value reference -> variable: a table, so that an access is an index, not a call */
+    const rt_var *vars;
+    unsigned n_vars;        /* entries in vars: the largest value reference + 1 */
     /* work sizes of the CasADi functions (maxima over f, h, x0) */
     size_t sz_arg, sz_res, sz_iw, sz_w;
     /* 0 when no noise sample can change the result (then none is drawn); NULL: always 1 */
     int (*noise_active)(const struct rt_instance *);
+    /* continuous models, optional: one RK4 substep of size dt from x (the four stages in
+     * one generated function, the same arithmetic as four calls of f); writes the stage
+     * derivatives k1, k2, k3 (3 nx doubles, for the stability check) to k and the new
+     * state to x_next. Returns 0 on success, 1 on failure, -1 when this substep must be
+     * integrated with f instead (then nothing is written that the runtime keeps). */
+    int (*substep)(struct rt_instance *, const double *x, const double *u, double dt,
+                   double *k, double *x_next);
 } rt_model;
 
 /* Everything that a FMU state must save is in rt_dyn: a fixed header and one block of
@@ -141,10 +155,9 @@ typedef struct {
 rt_instance *rt_new(const rt_model *model, const char *name, rt_log_fn log, void *api,
                     int logging_on);
 void rt_free(rt_instance *inst);
-int rt_live(const rt_instance *inst);
 int rt_release(rt_instance *inst);
 void rt_logf(rt_instance *inst, int status, const char *fmt, ...);
-int rt_allowed(rt_instance *inst, const char *function, int modes);
+int rt_refused(rt_instance *inst, const char *function);
 void rt_reset(rt_instance *inst);
 int rt_setup(rt_instance *inst, double t_start);
 int rt_enter_init(rt_instance *inst);
@@ -155,6 +168,11 @@ int rt_get_real(rt_instance *inst, unsigned vr, double *value);
 int rt_set_real(rt_instance *inst, unsigned vr, double value);
 int rt_get_integer(rt_instance *inst, unsigned vr, int *value);
 int rt_set_integer(rt_instance *inst, unsigned vr, int value);
+/* the same for n value references at once (one call per FMI get or set) */
+int rt_get_reals(rt_instance *inst, const unsigned *vr, size_t n, double *values);
+int rt_set_reals(rt_instance *inst, const unsigned *vr, size_t n, const double *values);
+int rt_get_integers(rt_instance *inst, const unsigned *vr, size_t n, int *values);
+int rt_set_integers(rt_instance *inst, const unsigned *vr, size_t n, const int *values);
 int rt_set_parameter(rt_instance *inst, int index, double value, const char *name);
 int rt_set_input(rt_instance *inst, int index, double value);
 int rt_get_output(rt_instance *inst, int index, double *value);
@@ -166,6 +184,18 @@ int rt_state_fits(rt_instance *inst, const rt_state *s, const char *function);
 size_t rt_state_size(const rt_instance *inst);
 int rt_state_serialize(const rt_state *s, char *out, size_t size);
 rt_state *rt_state_deserialize(rt_instance *inst, const char *in, size_t size);
+
+/* A live instance: not NULL and not freed (inline: every FMI call asks) */
+static inline int rt_live(const rt_instance *inst)
+{
+    return inst && inst->magic == RT_INSTANCE_MAGIC;
+}
+
+/* The call is allowed in the instance's mode; else logged and refused */
+static inline int rt_allowed(rt_instance *inst, const char *function, int modes)
+{
+    return (inst->dyn.mode & modes) ? 1 : rt_refused(inst, function);
+}
 
 /* model.c (generated) */
 extern const rt_model rt_model_info;

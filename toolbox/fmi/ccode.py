@@ -202,6 +202,94 @@ def split_equation(fn):
     return Split(pre, targ, core)
 
 
+#: |angle - anchor| up to which ``trig_near`` (and :func:`_near`) use the Taylor series
+NEAR = 2.0 ** -6
+
+
+def _near(d, s0, c0):
+    """``sin(a0 + d), cos(a0 + d)`` from ``s0 = sin a0``, ``c0 = cos a0`` for small ``d``:
+    the arithmetic of ``trig_near`` (:data:`_TRIG_NEAR`), operation for operation."""
+    z = d * d
+    sd = d + d * (z * (-1.0 / 6.0 + z * (1.0 / 120.0 + z * (-1.0 / 5040.0))))
+    cm1 = z * (-0.5 + z * (1.0 / 24.0 + z * (-1.0 / 720.0 + z * (1.0 / 40320.0))))
+    return s0 + (c0 * sd + s0 * cm1), c0 + (c0 * cm1 - s0 * sd)
+
+
+def rk4_substep(fn, split):
+    """One RK4 substep of a continuous-time model as one function (the four stages).
+
+    The same arithmetic as the runtime's RK4 over four evaluations of the split ``f``
+    (``fmus/runtime/core.c``): the stage states ``x + (dt/2) k1``, ``x + (dt/2) k2``,
+    ``x + dt k3`` and ``x + dt/6 (k1 + 2 k2 + 2 k3 + k4)``; the sines and cosines of the
+    first stage are the anchors' (the angles at ``x``, computed by the C library in
+    ``model.c``), those of the later stages come from the anchors by ``trig_near``'s
+    Taylor formulas. In one function, what the stages share (the parameter terms, an
+    angle that only depends on a state with a constant derivative, such as the time) is
+    computed once, and the wrapper's memo look-ups and copies between stages disappear.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        The model's ``f`` (``(x, u, p, ..) -> xdot``).
+    split : Split or None
+        :func:`split_equation` of ``fn``.
+
+    Returns
+    -------
+    casadi.Function
+        ``<f>_rk4``: inputs those of ``fn``, then (with a split) ``P`` and the anchors
+        ``A = [a_1, sin a_1, cos a_1, ..]``, then the substep ``dt`` unless ``fn`` has a
+        ``dt`` input (the fifth, which then is the substep); outputs ``k = [k1, k2, k3]``,
+        ``x_next`` and ``ok``: 0 when some stage angle is farther than :data:`NEAR` from
+        its anchor (or not finite, or the one case where the formula and ``trig_near``'s
+        shortcut differ: a stage angle equal to an anchor whose sine is ``-0.0``); then the
+        caller integrates that substep with ``f`` instead.
+    """
+    ins = fn.sx_in()
+    x = ins[0]
+    h = ins[4] if fn.n_in() >= 5 else ca.SX.sym("dt")
+    extra, ok = [], ca.SX(1)
+    if split is None:
+        def stage(xs, T):
+            return fn.call([xs] + ins[1:])[0]
+    else:
+        P = ca.SX.sym("P", split.n_pre)
+        A = ca.SX.sym("A", 3 * split.n_angles)
+        extra = [P, A]
+        a0 = [A[3 * k] for k in range(split.n_angles)]
+        T0 = ca.vertcat(*[A[3 * k + j] for k in range(split.n_angles) for j in (1, 2)])
+
+        def stage(xs, T):
+            return split.core.call([xs] + ins[1:] + [P, T])[0]
+
+        def trig(xs):
+            nonlocal ok
+            angles = ca.vertsplit(split.targ.call([xs] + ins[1:] + [P])[0])
+            T = []
+            for k, a in enumerate(angles):
+                d = a - a0[k]
+                s0, c0 = A[3 * k + 1], A[3 * k + 2]
+                T += _near(d, s0, c0)
+                ok = ca.logic_and(ok, ca.logic_and(ca.fabs(d) <= NEAR,
+                                                   ca.logic_or(d != 0, s0 != 0)))
+            return ca.vertcat(*T)
+    k1 = stage(x, T0 if split is not None else None)
+    xs = x + (0.5 * h) * k1
+    k2 = stage(xs, trig(xs) if split is not None else None)
+    xs = x + (0.5 * h) * k2
+    k3 = stage(xs, trig(xs) if split is not None else None)
+    xs = x + h * k3
+    k4 = stage(xs, trig(xs) if split is not None else None)
+    x_next = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    nx = x.numel()
+    out = ca.cse(ca.vertcat(k1, k2, k3, x_next, ok))
+    names = fn.name_in() + (["P", "A"] if split is not None else []) + \
+        ([] if fn.n_in() >= 5 else ["dt"])
+    return ca.Function(f"{fn.name()}_rk4", ins + extra + ([] if fn.n_in() >= 5 else [h]),
+                       [out[:3 * nx], out[3 * nx:4 * nx], out[4 * nx]], names,
+                       ["k", "x_next", "ok"])
+
+
 _SPLITS = {}
 
 
@@ -219,6 +307,20 @@ def compiled_functions(iface):
     return _SPLITS[key][1]
 
 
+_SUBSTEPS = {}
+
+
+def substep_function(iface):
+    """:func:`rk4_substep` of a continuous-time model's ``f``; None for a discrete one."""
+    if not iface.continuous:
+        return None
+    key = id(iface.spec)
+    if key not in _SUBSTEPS:
+        fn, split = compiled_functions(iface)["f"]
+        _SUBSTEPS[key] = (iface.spec, rk4_substep(fn, split))
+    return _SUBSTEPS[key][1]
+
+
 def generate_equations(iface):
     """C source and header of the equations.
 
@@ -231,6 +333,8 @@ def generate_equations(iface):
     parts = []
     for fn, split in compiled_functions(iface).values():
         parts += [split.pre, split.targ, split.core] if split else [fn]
+    if iface.continuous:
+        parts.append(substep_function(iface))
     return generate_c(parts, f"{name}_eq", f"{name}_eq_", checked=False)
 
 
@@ -378,13 +482,7 @@ def _call(iface, which, n_args, split=None, memo=None):
         if anchored:
             head.append(f"    double a0[{n}], T0[2];")
         if split.n_pre:
-            head += ["    if (P[0] != (double)inst->p_version) {",
-                     "        inst->arg[0] = inst->p;",
-                     "        inst->res[0] = P + 1;",
-                     f"        if ({fn}_pre(inst->arg, inst->res, inst->iw, inst->wk, 0))",
-                     "            return 1;",
-                     "        P[0] = (double)inst->p_version;",
-                     "    }"]
+            head += _pre_check(fn)
         lines[2:2] = head
         lines.append(f"    inst->arg[{n_args}] = P + 1;")
         if anchored:
@@ -410,6 +508,65 @@ def _call(iface, which, n_args, split=None, memo=None):
     lines += ["    inst->res[0] = out;",
               f"    return {fn}(inst->arg, inst->res, inst->iw, inst->wk, 0);", "}"]
     return "\n".join(lines)
+
+
+def _substep_call(iface, n_args, split=None, memo=None):
+    """Wrapper of :func:`rk4_substep`'s function: the runtime's ``substep`` hook.
+
+    It takes the parameter terms from their memo as :func:`_call` does, evaluates the
+    angles at ``x`` (the anchors) and their memoized sines and cosines, and calls
+    ``<model>_f_rk4``; -1 (integrate with ``f``) when that function's ``ok`` is 0.
+    """
+    fn = f"{iface.name}_f"
+    lines = ["static int substep(rt_instance *inst, const double *x, const double *u, "
+             "double dt, double *k, double *x_next)", "{", "    double ok;"]
+    args = ["    inst->arg[0] = x;", "    inst->arg[1] = u;", "    inst->arg[2] = inst->p;"]
+    if n_args >= 4:
+        args.append("    inst->arg[3] = inst->w;")
+    if n_args >= 5:
+        args.append("    inst->arg[4] = &dt;")
+    tail = []
+    if split is None:
+        lines += args
+        if n_args < 5:
+            lines.append(f"    inst->arg[{n_args}] = &dt;")
+    else:
+        base, pre_off, angle_off = memo
+        n = split.n_angles
+        lines += [f"    double *memo = inst->wk + {base};",
+                  f"    double *P = memo + {pre_off};",
+                  f"    double a0[{max(n, 1)}], A[{max(3 * n, 1)}];"]
+        if split.n_pre:
+            lines += _pre_check(fn)
+        lines += args
+        lines.append(f"    inst->arg[{n_args}] = P + 1;")
+        if n:
+            lines += ["    /* the anchors: the angles at x and their sines and cosines */",
+                      "    inst->res[0] = a0;",
+                      f"    if ({fn}_targ(inst->arg, inst->res, inst->iw, inst->wk, 0))",
+                      "        return 1;"]
+            for j, off in enumerate(angle_off):
+                lines += [f"    A[{3 * j}] = a0[{j}];",
+                          f"    trig(memo + {off}, a0[{j}], A + {3 * j + 1});"]
+        lines.append(f"    inst->arg[{n_args + 1}] = A;")
+        if n_args < 5:
+            lines.append(f"    inst->arg[{n_args + 2}] = &dt;")
+    lines += ["    inst->res[0] = k;", "    inst->res[1] = x_next;", "    inst->res[2] = &ok;",
+              f"    if ({fn}_rk4(inst->arg, inst->res, inst->iw, inst->wk, 0))",
+              "        return 1;",
+              "    return ok != 0.0 ? 0 : -1;", "}"]
+    return "\n".join(lines)
+
+
+def _pre_check(fn):
+    """Lines that recompute the parameter terms ``P`` when the parameters changed."""
+    return ["    if (P[0] != (double)inst->p_version) {",
+            "        inst->arg[0] = inst->p;",
+            "        inst->res[0] = P + 1;",
+            f"        if ({fn}_pre(inst->arg, inst->res, inst->iw, inst->wk, 0))",
+            "            return 1;",
+            "        P[0] = (double)inst->p_version;",
+            "    }"]
 
 
 #: the memoized sine and cosine of the split equations (see the module docstring)
@@ -484,46 +641,22 @@ def _noise_active(iface):
         f"    return {tests};", "}"])
 
 
-def _accessors(iface):
-    """The four switch-on-value-reference functions."""
-    get_real, set_real, get_int, set_int = [], [], [], []
-    get_real.append("    case 0: *value = inst->dyn.t; return RT_OK; /* time */")
+def _variables(iface):
+    """The value-reference table ``vars`` (``rt_var`` per value reference, see
+    ``fmus/runtime/runtime.h``): what each names, so that the runtime's getters and setters
+    index it instead of calling a switch per value."""
+    rows = {0: ("RT_TIME", "RT_REAL", 0, "time")}
     for v in iface.variables:
-        tag = f"/* {v.name} */"
-        i = v.index
         if v.type == "Real":
-            if v.causality == "input":
-                get_real.append(f"    case {v.vr}: *value = inst->u[{i}]; return RT_OK; {tag}")
-                set_real.append(f"    case {v.vr}: return rt_set_input(inst, {i}, value); {tag}")
-            elif v.causality == "output":
-                get_real.append(f"    case {v.vr}: return rt_get_output(inst, {i}, value); {tag}")
-            else:
-                get_real.append(f"    case {v.vr}: *value = inst->p[{i}]; return RT_OK; {tag}")
-                set_real.append(f"    case {v.vr}: return rt_set_parameter(inst, {i}, value, "
-                                f"{_c_string(v.name)}); {tag}")
+            kind = {"input": "RT_INPUT", "output": "RT_OUTPUT"}.get(v.causality, "RT_PARAMETER")
         else:
-            if v.causality == "output":
-                get_int.append(f"    case {v.vr}: return integer_output(inst, {i}, value); {tag}")
-            else:
-                get_int.append(f"    case {v.vr}: *value = (int)inst->p[{i}]; return RT_OK; {tag}")
-                set_int.append(f"    case {v.vr}: return rt_set_parameter(inst, {i}, "
-                               f"(double)value, {_c_string(v.name)}); {tag}")
-
-    def fn(signature, cases, what):
-        return "\n".join([signature, "{", "    switch (vr) {", *cases,
-                          f'    default: return rt_unknown_vr(inst, "{what}", vr);',
-                          "    }", "}"])
-
-    return "\n\n".join([
-        fn("static int get_real(rt_instance *inst, unsigned vr, double *value)", get_real,
-           "Real get"),
-        fn("static int set_real(rt_instance *inst, unsigned vr, double value)", set_real,
-           "Real set"),
-        fn("static int get_integer(rt_instance *inst, unsigned vr, int *value)", get_int,
-           "Integer get"),
-        fn("static int set_integer(rt_instance *inst, unsigned vr, int value)", set_int,
-           "Integer set"),
-    ])
+            kind = "RT_OUTPUT" if v.causality == "output" else "RT_PARAMETER"
+        rows[v.vr] = (kind, "RT_INTEGER" if v.type == "Integer" else "RT_REAL", v.index, v.name)
+    lines = ["static const rt_var vars[] = {"]
+    lines += [f"    [{vr}] = {{{kind}, {type_}, {i}}}, /* {name} */"
+              for vr, (kind, type_, i, name) in sorted(rows.items())]
+    lines.append("};")
+    return "\n".join(lines), max(rows) + 1
 
 
 def generate_model(iface, token):
@@ -557,6 +690,8 @@ def generate_model(iface, token):
     for k, (_, split) in compiled.items():
         c_names += [f"{name}_{k}_{part}" for part in ("pre", "targ", "core")] if split \
             else [f"{name}_{k}"]
+    if iface.continuous:
+        c_names.append(f"{name}_f_rk4")
 
     def size(kind):
         expr = "0"
@@ -566,6 +701,7 @@ def generate_model(iface, token):
 
     pre_off, angle_off, n_memo = _memo_layout(compiled)
     noise = _noise_active(iface)
+    variables, n_vars = _variables(iface)
     memo = {k: (size("W"), pre_off[k], angle_off[k]) for k in pre_off}
 
     parts = [
@@ -603,20 +739,6 @@ def generate_model(iface, token):
         *rows,
         "};",
         "",
-        "static int integer_output(rt_instance *inst, int index, int *value)",
-        "{",
-        "    double v;",
-        "    if (rt_get_output(inst, index, &v) != RT_OK)",
-        "        return RT_ERROR;",
-        "    if (!(v >= INT_MIN && v <= INT_MAX)) {",
-        '        rt_logf(inst, RT_ERROR, "integer output %d = %g does not fit a 32-bit integer",',
-        "                index, v);",
-        "        return RT_ERROR;",
-        "    }",
-        "    *value = (int)lround(v);",
-        "    return RT_OK;",
-        "}",
-        "",
         _TRIG if any(split and split.n_angles for _, split in compiled.values()) else "",
         "",
         _TRIG_NEAR if iface.continuous and compiled["f"][1] and compiled["f"][1].n_angles
@@ -628,9 +750,12 @@ def generate_model(iface, token):
         "",
         _call(iface, "x0", 2) if "x0" in fns else "",
         "",
+        _substep_call(iface, n_args, compiled["f"][1], memo.get("f")) if iface.continuous
+        else "",
+        "",
         noise or "",
         "",
-        _accessors(iface),
+        variables,
         "",
         "const rt_model rt_model_info = {",
         f"    {_c_string(name)}, {_c_string(token)},",
@@ -641,10 +766,11 @@ def generate_model(iface, token):
         f"{iface.parameter_index(spec.delay)}, {iface.parameter_index(spec.seed)}, "
         f"{int('x0' in fns)},",
         f"    eval_f, eval_h, {'eval_x0' if 'x0' in fns else 'NULL'},",
-        "    get_real, set_real, get_integer, set_integer,",
+        f"    vars, {n_vars},",
         f"    {size('ARG')}, {size('RES')},",
         f"    {size('IW')}, {size('W')} + {n_memo},",
-        f"    {'noise_active' if noise else 'NULL'}",
+        f"    {'noise_active' if noise else 'NULL'},",
+        f"    {'substep' if iface.continuous else 'NULL'}",
         "};",
         "",
     ]
