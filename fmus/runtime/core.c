@@ -419,11 +419,12 @@ static int unstable_substep(rt_instance *inst, const double *k1, const double *k
                             const double *k3, int nx)
 {
     double rate = max_abs(k1, nx), d21 = 0.0, d32 = 0.0;
-    for (int i = 0; i < nx; i++) {
+    int grew = rate > 0.0 && rate >= 2.0 * inst->dyn.last_rate && inst->dyn.last_rate > 0.0;
+    /* the stage differences only matter when the derivative grew (rarely) */
+    for (int i = 0; grew && i < nx; i++) {
         d21 = max_with(d21, k2[i] - k1[i]);
         d32 = max_with(d32, k3[i] - k2[i]);
     }
-    int grew = rate > 0.0 && rate >= 2.0 * inst->dyn.last_rate && inst->dyn.last_rate > 0.0;
     int stiff = d21 > 0.0 && 2.0 * d32 > RT_RK4_LIMIT * d21;
     inst->dyn.last_rate = isfinite(rate) ? rate : 0.0;
     inst->dyn.unstable_substeps = grew && stiff ? inst->dyn.unstable_substeps + 1 : 0;
@@ -696,9 +697,21 @@ int rt_set_integer(rt_instance *inst, unsigned vr, int value)
 
 int rt_get_reals(rt_instance *inst, const unsigned *vr, size_t n, double *values)
 {
-    for (size_t i = 0; i < n; i++)
-        if (get_real(inst, vr[i], &values[i]) != RT_OK)
+    const rt_model *m = inst->model;
+    int step = inst->dyn.mode == RT_STEP;
+    for (size_t i = 0; i < n; i++) {
+        unsigned r = vr[i];
+        /* the common case inline: a Real output in step mode (computed at the first) */
+        if (step && r < m->n_vars && m->vars[r].kind == RT_OUTPUT &&
+            m->vars[r].type == RT_REAL) {
+            if (!inst->dyn.outputs_valid && compute_outputs(inst) != RT_OK)
+                return RT_ERROR;
+            values[i] = inst->y[m->vars[r].index];
+            continue;
+        }
+        if (get_real(inst, r, &values[i]) != RT_OK)
             return RT_ERROR;
+    }
     return RT_OK;
 }
 

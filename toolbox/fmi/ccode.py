@@ -6,8 +6,9 @@ Two files per model, besides the shared runtime in ``fmus/runtime``:
     The equations ``<model>_f``, ``<model>_h`` (each split in three, see "Speed" below)
     and ``<model>_x0`` from CasADi's ``CodeGenerator`` with the prefix ``<model>_eq_``.
 ``model.c``
-    The model table :c:data:`rt_model_info` (sizes, start values, parameter ranges), the
-    value-reference ``switch`` getters and setters, and the calls into the equations.
+    The model table :c:data:`rt_model_info` (sizes, start values, parameter ranges, the
+    value-reference table ``vars`` that the runtime's getters and setters index), and the
+    calls into the equations.
     It includes ``<model>_eq.c`` with ``CASADI_SYMBOL_EXPORT`` defined empty and hidden
     visibility (as ``runtime.h`` does for the runtime), so only the ``fmi2*`` / ``fmi3*``
     functions are exported, even when another tool rebuilds the sources without our
@@ -30,6 +31,13 @@ tests of the argument pointers removed (:func:`unchecked`; the wrappers pass eve
 The traces of the seven-FMU teleoperation loop are the same across masters (the same
 binaries); against the C library's sine they differ from the first encoder count that a
 last-bit difference flips (see ``docs/benchmarks.md``, "FMU code").
+
+A continuous-time model's RK4 substep is also generated as one function
+(:func:`rk4_substep`, the runtime's ``substep`` hook): the four stages of the split ``f``
+with ``trig_near``'s formulas written in CasADi, operation for operation what the runtime
+computes with four calls of ``f``, without the wrapper's memo look-ups and copies between
+stages. The long equation functions are compiled twice on x86-64 GNU/Linux, for the
+baseline instruction set and for AVX (:data:`CLONES`); the loader picks one.
 """
 
 import math
@@ -335,7 +343,47 @@ def generate_equations(iface):
         parts += [split.pre, split.targ, split.core] if split else [fn]
     if iface.continuous:
         parts.append(substep_function(iface))
-    return generate_c(parts, f"{name}_eq", f"{name}_eq_", checked=False)
+    files = generate_c(parts, f"{name}_eq", f"{name}_eq_", checked=False)
+    files[f"{name}_eq.c"] = with_clones(files[f"{name}_eq.c"])
+    return files
+
+
+#: x86-64 GNU/Linux: each equation function in two machine-code versions, the baseline
+#: (SSE2) and AVX's three-operand encoding of the same scalar IEEE operations (fewer
+#: register copies and spills: a fifth fewer instructions in the plants' RK4 substep),
+#: chosen by the loader for the CPU it runs on; elsewhere one version. Same arithmetic,
+#: same bits (each operation stays the same IEEE double operation; -ffp-contract=off
+#: keeps fused multiply-adds out).
+CLONES = """\
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
+#define TICS_CLONES __attribute__((target_clones("avx", "default")))
+#else
+#define TICS_CLONES
+#endif
+"""
+
+_CASADI_FUNCTION = re.compile(r"^static int (casadi_f\d+)\(", re.M)
+
+
+#: operations (lines) from which a function is worth two versions: a call of a cloned
+#: function goes through the loader's choice, a few instructions more
+CLONE_MIN_LINES = 100
+
+
+def with_clones(text, min_lines=CLONE_MIN_LINES):
+    """``text`` (CasADi's C) with each long function body marked :data:`CLONES`."""
+    out, last, marked = [], 0, False
+    for m in _CASADI_FUNCTION.finditer(text):
+        end = text.index("\n}\n", m.end())
+        if text.count("\n", m.end(), end) >= min_lines:
+            out += [text[last:m.start()], "TICS_CLONES "]
+            last, marked = m.start(), True
+    if not marked:
+        return text
+    out.append(text[last:])
+    text = "".join(out)
+    first = text.index("TICS_CLONES ")
+    return text[:first] + CLONES + "\n" + text[first:]
 
 
 #: CasADi's guards for absent arguments and results (``arg[i]? arg[i][k] : 0``,
