@@ -324,3 +324,64 @@ def test_split_equations_compute_the_same_bits(x, u):
         a = np.array(split.targ(x, u, p, P)).ravel()
         T = [v for angle in a for v in (math.sin(angle), math.cos(angle))]
         assert np.array_equal(np.array(split.core(x, u, p, P, T)), np.array(fn(x, u, p)))
+
+
+def _trig_near(a0, s0, c0, a):
+    """``trig_near`` of the generated model.c, in Python's IEEE doubles."""
+    import math
+
+    d = a - a0
+    if np.float64(a).tobytes() == np.float64(a0).tobytes():
+        return s0, c0
+    if abs(d) <= 2.0 ** -6:
+        z = d * d
+        sd = d + d * (z * (-1.0 / 6.0 + z * (1.0 / 120.0 + z * (-1.0 / 5040.0))))
+        cm1 = z * (-0.5 + z * (1.0 / 24.0 + z * (-1.0 / 720.0 + z * (1.0 / 40320.0))))
+        return s0 + (c0 * sd + s0 * cm1), c0 + (c0 * cm1 - s0 * sd)
+    return math.sin(a), math.cos(a)
+
+
+@settings(max_examples=25, deadline=None)
+@given(x=st.lists(st.floats(-3, 3), min_size=7, max_size=7),
+       u=st.lists(st.floats(-1, 1), min_size=3, max_size=3),
+       dt=st.sampled_from([2.5e-4, 1e-3]))
+def test_rk4_substep_function_is_the_runtime_rk4_to_the_bit(x, u, dt):
+    """The generated substep (four stages in one function) computes what the runtime's RK4
+    computes with four calls of the split f and trig_near, bit for bit; far from the
+    anchors it says so (ok = 0) and the runtime integrates with f."""
+    import math
+
+    from toolbox.fmi.ccode import compiled_functions, substep_function
+    from toolbox.fmi.interface import load_interface
+
+    iface = load_interface("teleop_master")
+    p = np.array([v.start for v in iface.spec.parameters])
+    fn, split = compiled_functions(iface)["f"]
+    P = np.array(split.pre(p)).ravel()
+    x = np.array(x)
+    a0 = np.array(split.targ(x, u, p, P)).ravel()
+    anchors = [(a, math.sin(a), math.cos(a)) for a in a0]
+
+    def f(xs):
+        a = np.array(split.targ(xs, u, p, P)).ravel()
+        T = [v for (b, s, c), ak in zip(anchors, a) for v in _trig_near(b, s, c, ak)]
+        return np.array(split.core(xs, u, p, P, T)).ravel()
+
+    # core.c's rk4, operation for operation
+    k1 = f(x)
+    k2 = f(np.array([x[i] + 0.5 * dt * k1[i] for i in range(7)]))
+    k3 = f(np.array([x[i] + 0.5 * dt * k2[i] for i in range(7)]))
+    k4 = f(np.array([x[i] + dt * k3[i] for i in range(7)]))
+    x_next = [x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) for i in range(7)]
+    A = [v for anchor in anchors for v in anchor]
+    substep = substep_function(iface)
+    # the stage angles move by dt/2 qd, dt qd from the anchors: within 2^-6 here
+    k, got, ok = substep(x, u, p, P, A, dt)
+    assert float(ok) == 1.0
+    assert np.array_equal(np.array(k).ravel(), np.concatenate([k1, k2, k3]))
+    assert np.array_equal(np.array(got).ravel(), np.array(x_next))
+    # 100 rad/s over a millisecond is farther: the runtime takes f for that substep
+    fast = np.concatenate([x[:3], [100.0, 0.0, 0.0], x[6:]])
+    A = [v for a in np.array(split.targ(fast, u, p, P)).ravel()
+         for v in (a, math.sin(a), math.cos(a))]
+    assert float(substep(fast, u, p, P, A, 1e-3)[2]) == 0.0

@@ -249,9 +249,10 @@ def rk4_substep(fn, split):
         ``A = [a_1, sin a_1, cos a_1, ..]``, then the substep ``dt`` unless ``fn`` has a
         ``dt`` input (the fifth, which then is the substep); outputs ``k = [k1, k2, k3]``,
         ``x_next`` and ``ok``: 0 when some stage angle is farther than :data:`NEAR` from
-        its anchor (or not finite, or the one case where the formula and ``trig_near``'s
-        shortcut differ: a stage angle equal to an anchor whose sine is ``-0.0``); then the
-        caller integrates that substep with ``f`` instead.
+        its anchor (or not finite); then the caller integrates that substep with ``f``
+        instead. (The formulas at ``d = 0`` give the anchor's sine and cosine, as
+        ``trig_near``'s shortcut does, except for an anchor sine of ``-0.0``: the wrapper
+        takes ``f`` then.)
     """
     ins = fn.sx_in()
     x = ins[0]
@@ -278,8 +279,7 @@ def rk4_substep(fn, split):
                 d = a - a0[k]
                 s0, c0 = A[3 * k + 1], A[3 * k + 2]
                 T += _near(d, s0, c0)
-                ok = ca.logic_and(ok, ca.logic_and(ca.fabs(d) <= NEAR,
-                                                   ca.logic_or(d != 0, s0 != 0)))
+                ok = ca.logic_and(ok, ca.fabs(d) <= NEAR)
             return ca.vertcat(*T)
     k1 = stage(x, T0 if split is not None else None)
     xs = x + (0.5 * h) * k1
@@ -596,6 +596,10 @@ def _substep_call(iface, n_args, split=None, memo=None):
             for j, off in enumerate(angle_off):
                 lines += [f"    A[{3 * j}] = a0[{j}];",
                           f"    trig(memo + {off}, a0[{j}], A + {3 * j + 1});"]
+            # sin(-0.0) = -0.0: the Taylor formulas at d = 0 give +0.0 there, trig_near -0.0
+            zero = " || ".join(f"(A[{3 * j + 1}] == 0.0 && signbit(A[{3 * j + 1}]))"
+                               for j in range(n))
+            lines += [f"    if ({zero})", "        return -1;"]
         lines.append(f"    inst->arg[{n_args + 1}] = A;")
         if n_args < 5:
             lines.append(f"    inst->arg[{n_args + 2}] = &dt;")
