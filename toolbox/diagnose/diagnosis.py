@@ -269,17 +269,48 @@ def _joint_data(design, logs):
 def _nominal_replay(joints):
     """The joints as the nominal model records them: the reference through the CasADi
     encoder with the design's resolution (zero offset matched to the log)."""
-    out = []
-    for d in joints:
-        # a grid coarser by a whole factor is replayed as it is (see _coarse_grids)
-        delta = d.delta * max(fx.count_step_gcd(d.q, d.delta), 1)
-        # encoder zero: truncation puts q - q_ref in (-Delta, 0] about the offset
-        offset = float(np.mean(d.q - d.q_ref) + delta / 2)
-        offset -= delta * math.floor(offset / delta)
-        p = encoder_parameters(d.kind, delta, offset=offset)
-        counts, _ = simulate_encoder(d.kind, d.t, d.q_ref, d.v, p)
-        out.append(d.with_(q=counts * delta))
-    return out
+    return [_replay_mean(d, d.q_ref) for d in joints]
+
+
+def _replay_mean(d, mean):
+    """Joint data whose recording is the modelled disk position ``mean`` through the CasADi
+    encoder (an ideal quantizer of the joint's grid, zero offset matched to the log)."""
+    # a grid coarser by a whole factor is replayed as it is (see _coarse_grids)
+    delta = d.delta * max(fx.count_step_gcd(d.q, d.delta), 1)
+    # encoder zero: truncation puts q - mean in (-Delta, 0] about the offset
+    offset = float(np.mean(d.q - mean) + delta / 2)
+    offset -= delta * math.floor(offset / delta)
+    p = encoder_parameters(d.kind, delta, offset=offset)
+    v = d.v if mean is d.q_ref else np.gradient(mean, d.t)
+    counts, _ = simulate_encoder(d.kind, d.t, mean, v, p)
+    return d.with_(q=counts * delta)
+
+
+def _current_replay(models, cross=None):
+    """The current compound model's own replay: every joint's modelled disk position (the
+    reference moved by the chosen effects) through the ideal quantizer, with the chosen
+    parts kept as they are. What a candidate gains there, given the chosen parts, is
+    structure of exact quantization of the current model (e.g. the aliased sawtooth of a
+    rescaled grid), not evidence of a further effect."""
+    if "joint_coupling" in (cross or {}):
+        return _coupled_replay(models, np.array(cross["joint_coupling"].parameters["matrix"]))
+    return [select.JointModel(_replay_mean(m.d, m.d.q_ref + m.shift()), m.parts)
+            for m in models]
+
+
+def _coupled_replay(models, M):
+    """The current model's replay when the encoders read motor coordinates ``M q``: every
+    motor coordinate of the modelled joint positions quantized on its joint's grid, the
+    joints computed back (``M^-1``), as such an instrument records them."""
+    X = np.column_stack([m.d.q_ref + m.shift() for m in models])
+    Q = np.column_stack([m.d.q for m in models])
+    deltas = np.array([m.d.delta for m in models])
+    motor, motor_q = X @ M.T, Q @ M.T
+    offsets = np.mean(motor_q - motor, axis=0) + deltas / 2
+    quantized = deltas * np.floor((motor - offsets) / deltas) + offsets
+    joints = quantized @ np.linalg.inv(M).T
+    return [select.JointModel(m.d.with_(q=joints[:, j]), m.parts)
+            for j, m in enumerate(models)]
 
 
 def _scored(cands, n):
@@ -296,13 +327,14 @@ def _scored(cands, n):
     return tau
 
 
-def _joint_candidates(models, done):
-    """Every per-joint effect not yet in the model, fitted given the model's other parts."""
+def _joint_candidates(models, done, only=None):
+    """Every per-joint effect not yet in the model (or only those of ``only``, a set of
+    (cause, joint)), fitted given the model's other parts."""
     out = []
     for j, m in enumerate(models):
         base, _ = m.robust()
         for cause in fx.MEAN_EFFECTS:
-            if (cause, j + 1) in done:
+            if (cause, j + 1) in done or (only is not None and (cause, j + 1) not in only):
                 continue
             part = m.fit_part(fx.effect(cause))
             if part is None:
@@ -314,10 +346,13 @@ def _joint_candidates(models, done):
     return out
 
 
-def _cross_candidates(models, cross):
+def _cross_candidates(models, cross, only=None):
     """Cross-joint effects (motor-coordinate encoders, sampling irregularity) against the
-    current per-joint models."""
+    current per-joint models (or only those of ``only``)."""
     out = []
+    if only is not None:
+        cross = dict(cross, **{c: None for c in ("joint_coupling", "sampling_irregularity")
+                               if (c, None) not in only})
     base = sum(m.robust()[0] for m in models)
     R = np.column_stack([m.residual for m in models])
     V = np.column_stack([m.variance for m in models])
@@ -336,23 +371,43 @@ def _cross_candidates(models, cross):
         VEL = np.column_stack([m.d.v for m in models])
         f = fx.SamplingIrregularity().fit(means, Q, V, VEL, models[0].d.dt, deltas)
         if f is not None:
-            size = float(np.sqrt(np.mean((f.mean_shift / deltas) ** 2)
+            # a sparse effect: its size is the change where it acts (the repeated or
+            # dropped samples), not diluted over the samples it leaves alone
+            moved = np.any(f.mean_shift != 0, axis=1)
+            shift = f.mean_shift[moved] if moved.any() else f.mean_shift
+            size = float(np.sqrt(np.mean((shift / deltas) ** 2)
                                  + np.mean((f.variance - V) / deltas ** 2)))
             out.append(_Candidate("sampling_irregularity", None, f.nll() - base,
                                   f.n_parameters, size, f.residual / np.sqrt(f.variance), f))
     return out
 
 
-def _null_gains(joints):
-    """NLL change of every candidate on the nominal model's own replay: structure of exact
-    quantization that the Gaussian likelihood misses (e.g. the aliased sawtooth of
-    constant-speed motion), not evidence of an effect; subtracted from the gains on the
-    log."""
-    replay = _nominal_replay(joints)
-    models = [select.JointModel(d) for d in replay]
-    gains = {(c.cause, c.joint): min(c.dn, 0.0)
-             for c in _joint_candidates(models, set()) + _cross_candidates(models, {})}
-    return gains, [m.residual for m in models]
+def _null_gains(models, done, cross, only):
+    """NLL change of the candidates ``only`` (a set of (cause, joint)) on the current
+    model's own replay (:func:`_current_replay`): structure of exact quantization that the
+    Gaussian likelihood misses (e.g. the aliased sawtooth of constant-speed motion), not
+    evidence of an effect; subtracted from the gains on the log."""
+    if not only:
+        return {}
+    replay = _current_replay(models, cross)
+    cands = _joint_candidates(replay, done, only)
+    if cross:
+        _under_cross(cands, replay, _replayed_cross(replay, cross), len(replay[0].d.t))
+    if not cross:
+        cands += _cross_candidates(replay, cross, only)
+    return {(c.cause, c.joint): min(c.dn, 0.0) for c in cands}
+
+
+def _replayed_cross(replay, cross):
+    """The cross-joint effects of the current model, on its own replay (the coupling matrix
+    kept; repeated and dropped samples are not replayed, so they are left out)."""
+    return {k: v for k, v in cross.items() if k == "joint_coupling"}
+
+
+def _null_residuals(joints):
+    """The nominal model's own replay error per joint (the quantization's share of the
+    sample-difference variance, see :func:`_white_share`)."""
+    return [select.JointModel(d).residual for d in _nominal_replay(joints)]
 
 
 def _total_nll(models, cross):
@@ -367,7 +422,7 @@ def _total_nll(models, cross):
     return sum(m.nll() for m in models)
 
 
-def _forward_selection(joints, null, evidence):
+def _forward_selection(joints, evidence):
     """Add the best candidate while one passes the criterion, refitting every chosen effect
     of its joint jointly after each step. Returns (models, cross, steps, first_candidates,
     tau)."""
@@ -379,6 +434,12 @@ def _forward_selection(joints, null, evidence):
         cands = _joint_candidates(models, done)
         if len(cross) == 0:
             cands += _cross_candidates(models, cross)
+        else:
+            _under_cross(cands, models, cross, n)
+        # the null correction only matters to candidates that could pass without it
+        _scored(cands, n)
+        null = _null_gains(models, done, cross,
+                           {(c.cause, c.joint) for c in cands if c.score < -select.EVIDENCE})
         for c in cands:
             c.dn -= null.get((c.cause, c.joint), 0.0)
         tau = _scored(cands, n)
@@ -396,7 +457,92 @@ def _forward_selection(joints, null, evidence):
         done.add((chosen.cause, chosen.joint))
         steps.append({"candidate": chosen, "before": before,
                       "after": _total_nll(models, cross), "tau": tau})
+        if chosen.joint is not None:
+            models[j], dropped = _backward(models[j], n, evidence)
+            steps = [s for s in steps if (s["candidate"].cause, s["candidate"].joint)
+                     not in {(c, j + 1) for c in dropped}]
+    _rechain(models, cross, steps)
     return models, cross, steps, first or [], tau0
+
+
+def _under_cross(cands, models, cross, n):
+    """Once a cross-joint effect is in the model, a per-joint candidate is scored under its
+    likelihood (the motor-coordinate covariance, or the repeated and dropped samples
+    refitted on the candidate's mean), not as if the joints were independent: a second
+    cause must pay against the model with the first one in place."""
+    R = np.column_stack([m.residual for m in models])
+    V = np.column_stack([m.variance for m in models])
+    base = _total_nll(models, cross)
+    raw = [2 * c.dn + c.dk * math.log(n) for c in cands]
+    for c, r in zip(cands, raw):
+        if r >= -select.EVIDENCE:
+            continue        # it cannot pass either way
+        j = c.joint - 1
+        R1, V1 = R.copy(), V.copy()
+        R1[:, j], V1[:, j] = c.model.residual, c.model.variance
+        if "joint_coupling" in cross:
+            M = np.array(cross["joint_coupling"].parameters["matrix"])
+            c.dn = fx.JointCoupling.nll(R1, V1, M) - base
+        else:
+            Q = np.column_stack([m.d.q for m in models])
+            VEL = np.column_stack([m.d.v for m in models])
+            deltas = np.array([m.d.delta for m in models])
+            f = fx.SamplingIrregularity().fit(Q - R1, Q, V1, VEL, models[0].d.dt, deltas)
+            c.dn = (f.nll() - base) if f is not None else c.dn
+        c.z = R1[:, j] / np.sqrt(V1[:, j])
+
+
+def _backward(model, n, evidence):
+    """Drop the chosen effects of a joint that no longer pay for themselves once a later
+    one is in (the joint refit without it, scored by the same criterion, loses less than
+    the evidence threshold, or the model changes by less than quantization can fake): an
+    early cause that only mimicked a later one (a delay standing in for an elastic lag on
+    ramps) does not stay. Returns (model, dropped causes)."""
+    dropped = []
+    while len(model.parts) > 1:
+        nll_full, s2 = model.robust()
+        tau = select.tempering(model.residual / np.sqrt(model.variance + s2))
+        n_eff = max(n / tau, 2.0)
+        worst = None
+        for key, part in model.parts.items():
+            if part.k == 0:         # a whole-factor grid is decisive (count steps)
+                continue
+            rest = select.JointModel(model.d, {k: p for k, p in model.parts.items()
+                                               if k != key})
+            rest = rest.refit({k: fx.effect(k) for k in rest.parts})
+            score = 2 * (rest.robust()[0] - nll_full) / tau - part.k * math.log(n_eff)
+            size = model.size(rest)
+            if score < select.EVIDENCE or size < select.MIN_EFFECT_COUNTS:
+                if worst is None or score < worst[0]:
+                    worst = (score, key, rest, size)
+        if worst is None:
+            break
+        score, key, model, size = worst
+        dropped.append(key)
+        evidence.append(f"{key} on joint {model.d.index + 1} no longer pays for itself once "
+                        f"the others are refitted (BIC {-score:+.1f} without it, the model "
+                        f"changes by {size:.2f} counts rms): dropped")
+    return model, dropped
+
+
+def _rechain(models, cross, steps):
+    """Each kept step's gain from the model with the causes before it to the model with it,
+    all with their final (jointly refitted) parameters: the steps chain from the nominal
+    to the final model."""
+    partial = [select.JointModel(m.d) for m in models]
+    partial_cross = {}
+    before = _total_nll(partial, partial_cross)
+    for step in steps:
+        c = step["candidate"]
+        if c.joint is None:
+            partial_cross[c.cause] = cross[c.cause]
+        else:
+            j = c.joint - 1
+            partial[j] = partial[j].with_part(c.cause, models[j].parts[c.cause])
+            c.model = models[j]
+        after = _total_nll(partial, partial_cross)
+        step["before"], step["after"] = before, after
+        before = after
 
 
 def _coarse_grids(models, cross, steps, done):
@@ -508,6 +654,13 @@ def _variance_step(models, cross, evidence, null_residuals):
             evidence.append(f"joint {j + 1}: the spread beyond quantization is not white "
                             f"noise ({'; '.join(why)}): not named additive_noise")
             continue
+        quiet = _quiet_gain(m, r, v, n)
+        if quiet is not None and quiet > -select.EVIDENCE:
+            evidence.append(f"joint {j + 1}: the spread beyond the model does not show where "
+                            "its speed-dependent spread is small (BIC "
+                            f"{-quiet:+.1f} there): what the first-order model of the "
+                            "chosen effect leaves at speed, not additive_noise")
+            continue
         fit = fx.Fit(cause, j + 1, params, 1, r, var, enc)
         before = _total_nll(models, cross)
         part = select.Part(fit, v)
@@ -516,6 +669,28 @@ def _variance_step(models, cross, evidence, null_residuals):
                                               models[j], score),
                       "before": before, "after": _total_nll(models, cross), "tau": tau})
     return steps, tried
+
+
+def _quiet_gain(model, r, v, n):
+    """BIC score of a constant extra variance on the samples where the joint model's own
+    speed-dependent spread (sample jitter) adds less than the quantization variance, or None
+    when the model has no such spread. White noise shows at every speed; what a first-order
+    jitter model leaves where the acceleration is large shows only where it acts."""
+    extra = model.extra()
+    if np.ptp(extra) <= 0:
+        return None
+    quiet = extra < model.d.delta ** 2 / 12
+    if np.count_nonzero(quiet) < 50:
+        return 0.0          # too few quiet samples to tell
+    rq, vq = r[quiet], v[quiet]
+    s2 = fx.excess_variance(rq, vq)
+    if s2 <= 0:
+        return 0.0
+    z = rq / np.sqrt(vq + s2)
+    tau = select.tempering(z)
+    nq = len(rq)
+    return (2 * (gaussian_nll(rq, vq + s2) - gaussian_nll(rq, vq)) / tau
+            + math.log(max(nq / tau, 2.0)))
 
 
 def _adequacy(models, cross):
@@ -541,8 +716,8 @@ def _reference(design, logs):
     joints = _joint_data(design, logs)
     n = len(joints[0].t)
     evidence = []
-    null, null_residuals = _null_gains(joints)
-    models, cross, steps, first, tau = _forward_selection(joints, null, evidence)
+    null_residuals = _null_residuals(joints)
+    models, cross, steps, first, tau = _forward_selection(joints, evidence)
     var_steps, var_tried = _variance_step(models, cross, evidence, null_residuals)
     steps += var_steps
     verdict, tau_end = _adequacy(models, cross)
@@ -566,6 +741,7 @@ def _reference(design, logs):
     elif not causes:
         evidence.append(f"no candidate improves BIC by more than {select.EVIDENCE:g}; the "
                         "residual is what ideal quantization predicts")
+    evidence += _near_misses(design, first, steps, n, tau)
     evidence.append(f"criterion: BIC of the Gaussian likelihood with the residual scale "
                     f"fitted, tempered by the residual's autocorrelation time (tau = "
                     f"{tau:.1f} samples at the first step, N = {n}); a candidate must gain "
@@ -608,6 +784,28 @@ def _reference(design, logs):
                      fitted)
     diag.causes = causes
     return diag
+
+
+def _near_misses(design, first, steps, n, tau):
+    """The first step's candidates that improve BIC but fall short of the evidence
+    threshold (and are not rejected by their own physics, a search bound or their size):
+    said with their fit and gain, so that a user sees what the log hints at but does not
+    establish."""
+    chosen = {(s["candidate"].cause, s["candidate"].joint) for s in steps}
+    out = []
+    for c in first:
+        if (c.cause, c.joint) in chosen or not -select.EVIDENCE <= c.score < 0:
+            continue
+        if getattr(c.fit, "reject", "") or c.fit.bound or c.size < select.MIN_EFFECT_COUNTS:
+            continue
+        jt = design.joints[(c.joint or 1) - 1]
+        where = f"joint {c.joint}" if c.joint else "all joints"
+        what = _describe(c.cause, _final_parameters(c), jt.unit, jt.resolution)
+        out.append(f"{c.cause} on {where} ({what}) improves BIC by {-c.score:.1f}, short of the "
+                   f"{select.EVIDENCE:g} the criterion asks: the residual stays correlated "
+                   f"over {tau:.0f} samples, so the {n} samples hold about {n / tau:.0f} "
+                   "independent ones of it; not named")
+    return out
 
 
 def _fmu_fit(first, models):
@@ -964,6 +1162,61 @@ def _statistics_jitter(nll, var0, v, delta, dt):
     return j, float(sol.fun), float(math.sqrt(np.mean((v * j) ** 2)) / delta)
 
 
+#: one-sided false-alarm rate of the count-step test of a statistics-mode noise candidate
+LEVELS_ALPHA = 1e-3
+
+
+def _levels_refute(entry, log, design, smooths, evidence):
+    """Is a statistics-mode spread candidate (``additive_noise``, ``sample_jitter``)
+    refuted by the count steps? Where the estimated motion follows the log, an ideal
+    quantizer's count steps take only the two levels next to the motion's own step
+    (``floor`` and ``ceil`` of it); noise or jitter of the fitted size pushes some steps
+    outside. When the log has far fewer such steps than the candidate predicts (Poisson
+    lower tail below :data:`LEVELS_ALPHA`; the prediction by seeded simulation of the
+    candidate on the estimated motion), the extra second-difference spread is not that
+    candidate (it is, e.g., the quantization pattern of a speed the smoothing misses)."""
+    import scipy.stats
+
+    _, cause, joint, params, _ = entry
+    if cause not in ("additive_noise", "sample_jitter"):
+        return False
+    i = joint - 1
+    delta = design.joints[i].resolution
+    q, smooth = log.q[:, i], smooths[i]
+    w = np.diff(smooth) / delta
+
+    def outside(x):
+        """(steps outside the two levels, steps looked at): only where the record stays
+        within a count of the estimated motion at both ends (the same rule for the log
+        and for the simulations, so the selection biases both alike)."""
+        follows = np.abs(x - smooth) <= delta
+        use = follows[1:] & follows[:-1]
+        steps = np.rint(np.diff(x) / delta)
+        out = ((steps < np.floor(w)) | (steps > np.ceil(w))) & use
+        return int(np.count_nonzero(out)), int(np.count_nonzero(use))
+
+    seen, used = outside(q)
+    if used < 50:
+        return False
+    if cause == "additive_noise":
+        std = np.full(len(q), params["noise_std"])
+    else:
+        std = np.abs(np.gradient(smooth, log.t)) * params["jitter_std_s"]
+    rng = np.random.default_rng(0)
+    sims = [outside(delta * np.floor((smooth + std * rng.standard_normal(len(q))) / delta))
+            for _ in range(20)]
+    lam = used * sum(o for o, _ in sims) / max(sum(u for _, u in sims), 1)
+    p = float(scipy.stats.poisson.cdf(seen, lam)) if lam > 0 else 1.0
+    if p >= LEVELS_ALPHA:
+        return False
+    evidence.append(f"q{joint}: {cause} ({_describe(cause, params, design.joints[i].unit, delta)}) "
+                    f"would put {lam:.1f} count steps outside the two levels next to the "
+                    f"motion's own step where the estimated motion follows the log; the log "
+                    f"has {seen} of {used} (Poisson p = {p:.1e}): not "
+                    "named")
+    return True
+
+
 def _statistics(design, log):
     """Only positions: count-step structure and second-difference noise vs the model.
 
@@ -973,15 +1226,17 @@ def _statistics(design, log):
     slow or commensurate motion). White noise of std s adds ``6 s^2`` to the logged one.
     A greatest common divisor g > 1 of the count steps means a resolution g times coarser.
     """
+    import scipy.ndimage
     import scipy.signal
 
     n = log.n_samples
     tests, evidence, entries = {}, [], []
     nominal_nll = {}
-    d2s = []
+    d2s, smooths = [], []
     for i, jt in enumerate(design.joints):
         q, delta = log.q[:, i], jt.resolution
         smooth = scipy.signal.savgol_filter(q, 51, 3)
+        smooths.append(smooth)
         r = q - smooth
         sim = np.floor(smooth / delta) * delta
         d2 = np.diff(q, 2)
@@ -991,13 +1246,18 @@ def _statistics(design, log):
                                         v=np.gradient(smooth, log.t), q_meas=q)
         for t in _failed(tests[f"q{i + 1}"]):
             evidence.append(f"q{i + 1}: {t.description}")
-        var0 = max(float(np.var(d2_sim)), delta ** 2 / 12)
+        # the replay's second-difference variance where it is: zero at rest, up to a count
+        # squared at a speed of a half-integer count per sample (a global value would make
+        # the quantization's own growth with speed read as sample jitter)
+        local = scipy.ndimage.uniform_filter1d((d2_sim - d2_sim.mean()) ** 2, 51,
+                                               mode="nearest")
+        var0 = np.maximum(local, delta ** 2 / 12)
 
         def nll(var, x=d2 - d2.mean()):
             return float(0.5 * np.sum(np.log(2 * np.pi * var) + x * x / var))
 
         nominal_nll[i] = nll(var0)
-        extra = (float(np.var(d2)) - var0) / 6
+        extra = fx.excess_variance(d2 - d2.mean(), var0) / 6
         if extra > 0:
             s = math.sqrt(extra)
             entries.append(("additive_noise", i + 1, {"noise_std": s},
@@ -1017,7 +1277,8 @@ def _statistics(design, log):
     scored = sorted(((2 * dn / tau + k * math.log(n_eff), c, j, p, size)
                      for c, j, p, dn, k, size in entries), key=lambda e: e[0])
     cause, joint, params, dn_best = "none", None, {}, 0.0
-    eligible = [e for e in scored if e[4] >= select.MIN_EFFECT_COUNTS]
+    eligible = [e for e in scored if e[4] >= select.MIN_EFFECT_COUNTS
+                and not _levels_refute(e, log, design, smooths, evidence)]
     if eligible and eligible[0][0] < -select.EVIDENCE:
         s, cause, joint, params, _ = eligible[0]
         dn_best = [e for e in entries if e[0] == cause and e[1] == joint][0][3]

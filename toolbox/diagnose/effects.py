@@ -716,14 +716,9 @@ class SamplingIrregularity:
         n_s, n_j = Q.shape
         if n_s < 100:
             return None
-        # a repeated or dropped sample holds exactly its neighbour's value while a joint
-        # moves by a count or more per sample (which always changes its count): without
-        # such stalls there is no repeat or drop to fit (a timing error alone is
-        # sample_jitter)
-        moving = np.any(np.abs(np.diff(means, axis=0)) >= deltas, axis=1)
-        stalls = np.all(np.diff(Q, axis=0) == 0, axis=1) & moving
-        if int(np.count_nonzero(stalls)) < 3:
-            return None
+        # no gate on exact stalls (a repeat holding its neighbour while a joint moves by a
+        # count per sample): below a count per sample a repeat or drop moves the reading by
+        # a fraction of a count, which the mixture still sees on every joint at once
         shifted = []
         for s in (-1, 0, 1):
             m = np.roll(means, -s, axis=0)
