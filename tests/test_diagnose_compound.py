@@ -174,3 +174,39 @@ def test_a_fit_at_a_search_bound_is_not_named(tmp_path):
     r = diagnose(path, d)
     assert "delay" not in named_causes(r)
     assert any("search bound" in e for e in r.evidence), r.evidence
+
+
+def _rest_move_rest(tmp_path, seed, jitter_counts=0.0):
+    """A drive that rests, rises to speed with two time constants (a first-order rise and a
+    slow creep), is stopped hard and rests again, read by an ideal quantizer at 200 Hz with
+    positions only (the statistics replay); optionally read at mistimed instants, the
+    reading off by ``jitter_counts`` counts rms at full speed."""
+    import dataclasses
+
+    d = load_design("micromouse_wheel")
+    d = dataclasses.replace(d, sections={k: v for k, v in d.sections.items() if k != "log"})
+    delta, dt = d.joints[0].resolution, 1 / d.rate_hz
+    rng = np.random.default_rng(seed)
+    t = np.arange(800) * dt
+    t0, t1 = rng.uniform(0.8, 1.5), rng.uniform(2.8, 3.5)
+    speed = -rng.uniform(8, 12) * delta / dt
+    tau1, tau2 = rng.uniform(0.05, 0.12), rng.uniform(0.15, 0.3)
+    s = np.clip(t - t0, 0, t1 - t0)
+    q = speed * (0.8 * (s - tau1 * (1 - np.exp(-s / tau1)))
+                 + 0.2 * (s - tau2 * (1 - np.exp(-s / tau2))))
+    q = q + jitter_counts * delta * rng.standard_normal(len(t)) * np.gradient(q, t) / speed
+    path = tmp_path / f"drive_{seed}_{jitter_counts}.csv"
+    write_canonical_csv(path, t, {"q1": np.floor((q - rng.uniform(0, delta)) / delta) * delta})
+    return diagnose(path, d)
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_quantization_growing_with_speed_is_not_jitter(tmp_path, seed):
+    """An ideal quantizer's second differences are zero at rest and up to a count squared at
+    speed: against a global nominal variance that growth read as sample jitter (the old
+    statistics replay named it on every such log). A real jitter of a count at speed is
+    still named."""
+    r = _rest_move_rest(tmp_path, seed)
+    assert r.mode == "statistics" and r.cause == "none", r.evidence
+    r = _rest_move_rest(tmp_path, seed, jitter_counts=1.0)
+    assert r.cause == "sample_jitter", r.evidence

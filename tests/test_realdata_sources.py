@@ -94,3 +94,32 @@ def test_design_reads_the_log(name, design, file, joints, rows):
     log = read_log(str(ROOT / "data" / name / file), load_design(design))
     assert (log.n_samples, log.n_joints) == (rows, joints)
     assert np.all(np.isfinite(log.q))
+
+
+def _diagnose(name, design, file):
+    from toolbox.diagnose.diagnosis import diagnose
+
+    return diagnose(str(ROOT / "data" / name / file), load_design(design))
+
+
+@pytest.mark.parametrize("file", ["encoders1.csv", "encoders3.csv", "encoders5.csv"])
+def test_micromouse_drive_names_no_encoder_effect(file):
+    """The independent analysis finds an ideal quantizer (steady count steps on two adjacent
+    levels only); the drive's unmodelled speed creep is not sample jitter."""
+    _files("micromouse-encoders")
+    r = _diagnose("micromouse-encoders", "micromouse_wheel", file)
+    assert r.mode == "statistics" and r.cause == "none", r.evidence
+
+
+def test_lara8_axis3_states_the_elasticity_it_does_not_name():
+    """Joint 3's torsion against torque: the fitted stiffness is the independent analysis's,
+    and the evidence says why it is not named (its gain, short of the criterion, with the
+    residual's correlation) instead of leaving it to the candidate list."""
+    _files("lara8-dual-encoder")
+    stated = float(_stated_figures("lara8-dual-encoder")["validate.joint3.stiffness_Nm_per_rad"])
+    r = _diagnose("lara8-dual-encoder", "lara8_axis3", "validate.csv")
+    assert r.cause == "unexplained", r.evidence
+    fit = next(c for c in r.candidates if c["cause"] == "elasticity")
+    assert fit["parameters"]["stiffness"] == pytest.approx(stated, rel=1e-3)
+    assert any(e.startswith("elasticity on joint 1") and "short of the 10" in e
+               for e in r.evidence), r.evidence

@@ -437,9 +437,8 @@ def _forward_selection(joints, evidence):
         else:
             _under_cross(cands, models, cross, n)
         # the null correction only matters to candidates that could pass without it
-        _scored(cands, n)
         null = _null_gains(models, done, cross,
-                           {(c.cause, c.joint) for c in cands if c.score < -select.EVIDENCE})
+                           {(c.cause, c.joint) for c in cands if _could_pass(c, n)})
         for c in cands:
             c.dn -= null.get((c.cause, c.joint), 0.0)
         tau = _scored(cands, n)
@@ -465,6 +464,16 @@ def _forward_selection(joints, evidence):
     return models, cross, steps, first or [], tau0
 
 
+def _could_pass(c, n):
+    """Could candidate ``c`` pass the evidence threshold at some tempering time tau in
+    [1, N / 2]? (The score ``2 dn / tau + k log(N / tau)`` is smallest at tau = -2 dn / k.)"""
+    if c.dn >= 0:
+        return False
+    taus = (1.0, min(max(-2 * c.dn / max(c.dk, 1), 1.0), n / 2))
+    return min(2 * c.dn / t + c.dk * math.log(max(n / t, 2.0)) for t in taus) \
+        < -select.EVIDENCE
+
+
 def _under_cross(cands, models, cross, n):
     """Once a cross-joint effect is in the model, a per-joint candidate is scored under its
     likelihood (the motor-coordinate covariance, or the repeated and dropped samples
@@ -473,9 +482,8 @@ def _under_cross(cands, models, cross, n):
     R = np.column_stack([m.residual for m in models])
     V = np.column_stack([m.variance for m in models])
     base = _total_nll(models, cross)
-    raw = [2 * c.dn + c.dk * math.log(n) for c in cands]
-    for c, r in zip(cands, raw):
-        if r >= -select.EVIDENCE:
+    for c in cands:
+        if not _could_pass(c, n):
             continue        # it cannot pass either way
         j = c.joint - 1
         R1, V1 = R.copy(), V.copy()
