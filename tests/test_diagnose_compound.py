@@ -95,8 +95,19 @@ def test_scenarios_name_the_hidden_cause(tmp_path, hidden, seed, design):
         assert abs(fit["stiffness"] / tp["stiffness"] - 1) < 0.1
 
 
-@pytest.mark.parametrize("hidden,seed", [("delay+additive_noise", 1), ("joint_coupling", 2),
-                                         ("none", 5), ("backlash+elasticity", 4)])
+@pytest.mark.parametrize("hidden,seed", [
+    ("delay+additive_noise", 1), ("joint_coupling", 2), ("none", 5), ("backlash+elasticity", 4),
+    # a large jitter is not first-order small: forward selection alone added a backlash for
+    # what the jitter model leaves (the backward step and the null on the current model's
+    # own replay take it out)
+    ("sample_jitter", 2016),
+    # ramps: a delay stood in for the elastic lag and then a resolution and a cyclic error
+    # for what it left; the backward step drops them once backlash and elasticity are in
+    ("backlash+elasticity", 2000),
+    # repeats and drops below a count per sample (no exact stalls): read as additive noise
+    # when the mixture was tried only on stalls
+    ("sampling_irregularity", 3004),
+])
 def test_independent_generator(tmp_path, hidden, seed):
     path = tmp_path / f"second_{hidden}.csv"
     d, truth = second.write(path, hidden, seed)

@@ -272,13 +272,14 @@ def _nominal_replay(joints):
     return [_replay_mean(d, d.q_ref) for d in joints]
 
 
-def _replay_mean(d, mean):
+def _replay_mean(d, mean, phase=0.0):
     """Joint data whose recording is the modelled disk position ``mean`` through the CasADi
-    encoder (an ideal quantizer of the joint's grid, zero offset matched to the log)."""
+    encoder (an ideal quantizer of the joint's grid, zero offset matched to the log, then
+    moved by ``phase`` counts)."""
     # a grid coarser by a whole factor is replayed as it is (see _coarse_grids)
     delta = d.delta * max(fx.count_step_gcd(d.q, d.delta), 1)
     # encoder zero: truncation puts q - mean in (-Delta, 0] about the offset
-    offset = float(np.mean(d.q - mean) + delta / 2)
+    offset = float(np.mean(d.q - mean) + delta / 2) + phase * delta
     offset -= delta * math.floor(offset / delta)
     p = encoder_parameters(d.kind, delta, offset=offset)
     v = d.v if mean is d.q_ref else np.gradient(mean, d.t)
@@ -286,7 +287,7 @@ def _replay_mean(d, mean):
     return d.with_(q=counts * delta)
 
 
-def _current_replay(models, cross=None):
+def _current_replay(models, cross=None, phase=0.0):
     """The current compound model's own replay: every joint's modelled disk position (the
     reference moved by the chosen effects) through the ideal quantizer, with the chosen
     parts kept as they are. What a candidate gains there, given the chosen parts, is
@@ -294,7 +295,7 @@ def _current_replay(models, cross=None):
     rescaled grid), not evidence of a further effect."""
     if "joint_coupling" in (cross or {}):
         return _coupled_replay(models, np.array(cross["joint_coupling"].parameters["matrix"]))
-    return [select.JointModel(_replay_mean(m.d, m.d.q_ref + m.shift()), m.parts)
+    return [select.JointModel(_replay_mean(m.d, m.d.q_ref + m.shift(), phase), m.parts)
             for m in models]
 
 
@@ -382,6 +383,10 @@ def _cross_candidates(models, cross, only=None):
     return out
 
 
+#: grid phases [counts] of the null replays
+NULL_PHASES = (0.0, 0.25, 0.5, 0.75)
+
+
 def _null_gains(models, done, cross, only):
     """NLL change of the candidates ``only`` (a set of (cause, joint)) on the current
     model's own replay (:func:`_current_replay`): structure of exact quantization that the
@@ -389,13 +394,28 @@ def _null_gains(models, done, cross, only):
     evidence of an effect; subtracted from the gains on the log."""
     if not only:
         return {}
-    replay = _current_replay(models, cross)
+    replay = _current_replay(models)
     cands = _joint_candidates(replay, done, only)
-    if cross:
-        _under_cross(cands, replay, _replayed_cross(replay, cross), len(replay[0].d.t))
     if not cross:
         cands += _cross_candidates(replay, cross, only)
-    return {(c.cause, c.joint): min(c.dn, 0.0) for c in cands}
+    gains = {(c.cause, c.joint): min(c.dn, 0.0) for c in cands}
+    # the aliased pattern of exact quantization depends on where the grid sits, which the
+    # log pins down only to a fraction of a count: the largest over four grid phases
+    for phase in NULL_PHASES[1:]:
+        for c in _joint_candidates(_current_replay(models, phase=phase), done, only):
+            key = (c.cause, c.joint)
+            gains[key] = min(gains.get(key, 0.0), c.dn)
+    if "joint_coupling" in cross:
+        # the fitted coupling's small entries are a few hundredths off (docs/diagnosis.md,
+        # Limits), which moves the sawtooth of every motor coordinate: a candidate must beat
+        # the quantization structure of either reading, joint or motor coordinates
+        coupled = _current_replay(models, cross)
+        cands = _joint_candidates(coupled, done, only)
+        _under_cross(cands, coupled, _replayed_cross(coupled, cross), len(coupled[0].d.t))
+        for c in cands:
+            key = (c.cause, c.joint)
+            gains[key] = min(gains.get(key, 0.0), c.dn, 0.0)
+    return gains
 
 
 def _replayed_cross(replay, cross):
@@ -527,9 +547,11 @@ def _backward(model, n, evidence):
             break
         score, key, model, size = worst
         dropped.append(key)
+        why = (f"BIC improves by {-score:.1f} without it" if score < 0 else
+               f"it gains only {score:.1f} in BIC")
         evidence.append(f"{key} on joint {model.d.index + 1} no longer pays for itself once "
-                        f"the others are refitted (BIC {-score:+.1f} without it, the model "
-                        f"changes by {size:.2f} counts rms): dropped")
+                        f"the others are refitted ({why}, and it changes the model by "
+                        f"{size:.2f} counts rms): dropped")
     return model, dropped
 
 
@@ -749,7 +771,8 @@ def _reference(design, logs):
     elif not causes:
         evidence.append(f"no candidate improves BIC by more than {select.EVIDENCE:g}; the "
                         "residual is what ideal quantization predicts")
-    evidence += _near_misses(design, first, steps, n, tau)
+    if not causes:
+        evidence += _near_misses(design, first, n, tau)
     evidence.append(f"criterion: BIC of the Gaussian likelihood with the residual scale "
                     f"fitted, tempered by the residual's autocorrelation time (tau = "
                     f"{tau:.1f} samples at the first step, N = {n}); a candidate must gain "
@@ -794,15 +817,14 @@ def _reference(design, logs):
     return diag
 
 
-def _near_misses(design, first, steps, n, tau):
-    """The first step's candidates that improve BIC but fall short of the evidence
-    threshold (and are not rejected by their own physics, a search bound or their size):
-    said with their fit and gain, so that a user sees what the log hints at but does not
-    establish."""
-    chosen = {(s["candidate"].cause, s["candidate"].joint) for s in steps}
+def _near_misses(design, first, n, tau):
+    """When nothing is named: the first step's candidates that improve BIC but fall short
+    of the evidence threshold (and are not rejected by their own physics, a search bound or
+    their size), said with their fit and gain, so that a user sees what the log hints at
+    but does not establish."""
     out = []
     for c in first:
-        if (c.cause, c.joint) in chosen or not -select.EVIDENCE <= c.score < 0:
+        if not -select.EVIDENCE <= c.score < 0:
             continue
         if getattr(c.fit, "reject", "") or c.fit.bound or c.size < select.MIN_EFFECT_COUNTS:
             continue

@@ -699,6 +699,11 @@ class JointCoupling:
                         z, V, note="motor-coordinate errors")
 
 
+#: likelihood odds at which a sample reads as a neighbour's instant (screening of
+#: :class:`SamplingIrregularity`)
+SHIFT_ODDS = 100.0
+
+
 class SamplingIrregularity:
     """Samples repeated, dropped or taken off their recorded instants (a logger fault shared
     by all joints): sample k holds the reading of instant ``t_k + s_k dt + e_k`` with
@@ -707,7 +712,7 @@ class SamplingIrregularity:
     error of std ``timing_std_s``.
 
     Fit: maximum likelihood of the three-component mixture by expectation-maximization (the
-    shifts are latent), the timing std by a bounded search inside each iteration.
+    shifts are latent), alternating with a bounded search of the timing std.
     """
 
     cause = "sampling_irregularity"
@@ -729,6 +734,12 @@ class SamplingIrregularity:
             shifted.append(m)
         pi = np.array([0.01, 0.98, 0.01])
         jit = 0.0
+        # screen: a repeat or drop is seen only where a sample is far better explained by
+        # a neighbour's instant than by its own (odds of SHIFT_ODDS to 1 over all joints);
+        # with fewer than 3 such samples the mixture has nothing to fit
+        ll = [-0.5 * np.sum((Q - m) ** 2 / V, axis=1) for m in shifted]
+        if int(np.count_nonzero(np.maximum(ll[0], ll[2]) - ll[1] > math.log(SHIFT_ODDS))) < 3:
+            return None
 
         def comp_ll(jit):
             var = V + (VEL * jit) ** 2
@@ -740,20 +751,23 @@ class SamplingIrregularity:
             mx = ll.max(axis=1, keepdims=True)
             return float(-np.sum(mx[:, 0] + np.log(np.exp(ll - mx).sum(axis=1)))), ll, mx
 
-        for _ in range(12):
-            _, ll, mx = total(pi, jit)
-            w = np.exp(ll - mx)
-            w /= w.sum(axis=1, keepdims=True)
-            pi_new = np.clip(w.mean(axis=0), 1e-6, 1)
-            pi_new /= pi_new.sum()
+        # alternate: the fractions by expectation-maximization given the timing std, then
+        # the timing std given the fractions (a bounded search), twice
+        for _ in range(2):
+            for _ in range(12):
+                _, ll, mx = total(pi, jit)
+                w = np.exp(ll - mx)
+                w /= w.sum(axis=1, keepdims=True)
+                pi_new = np.clip(w.mean(axis=0), 1e-6, 1)
+                pi_new /= pi_new.sum()
+                done = np.max(np.abs(pi_new - pi)) < 1e-5
+                pi = pi_new
+                if done:
+                    break
             best = scipy.optimize.minimize_scalar(
-                lambda lj: total(pi_new, math.exp(lj))[0], method="bounded",
-                bounds=(math.log(dt * 1e-6), math.log(dt)))
-            jit_new = math.exp(best.x) if best.fun < total(pi_new, 0.0)[0] else 0.0
-            done = np.max(np.abs(pi_new - pi)) < 1e-5 and abs(jit_new - jit) < 1e-3 * dt
-            pi, jit = pi_new, jit_new
-            if done:
-                break
+                lambda lj: total(pi, math.exp(lj))[0], method="bounded",
+                bounds=(math.log(dt * 1e-6), math.log(dt)), options={"xatol": 1e-2})
+            jit = math.exp(best.x) if best.fun < total(pi, 0.0)[0] else 0.0
         nll, ll, _ = total(pi, jit)
         pick = np.argmax(ll, axis=1)
         m_best = np.choose(pick[:, None].repeat(n_j, axis=1), shifted)
