@@ -444,12 +444,23 @@ def _total_nll(models, cross):
 
 def _forward_selection(joints, evidence):
     """Add the best candidate while one passes the criterion, refitting every chosen effect
-    of its joint jointly after each step. Returns (models, cross, steps, first_candidates,
-    tau)."""
+    of its joint jointly after each step (and dropping those that no longer pay); on a joint
+    the result leaves inadequate, try once to swap a chosen cause for another and go on.
+    Returns (models, cross, steps, first_candidates, tau)."""
     n = len(joints[0].t)
     models = [select.JointModel(d) for d in joints]
-    cross, steps, done, first, tau0 = {}, [], set(), None, 1.0
+    cross, steps, done, first = {}, [], set(), {}
     _coarse_grids(models, cross, steps, done)
+    steps = _forward_steps(models, cross, steps, done, n, evidence, first)
+    if _swap(models, steps, done, n, evidence):
+        steps = _forward_steps(models, cross, steps, done, n, evidence, first)
+    _rechain(models, cross, steps)
+    return models, cross, steps, first.get("cands", []), first.get("tau", 1.0)
+
+
+def _forward_steps(models, cross, steps, done, n, evidence, first):
+    """The forward steps (see :func:`_forward_selection`); ``first`` records the first
+    step's candidates and tempering time."""
     for _ in range(MAX_STEPS):
         cands = _joint_candidates(models, done)
         if len(cross) == 0:
@@ -462,8 +473,8 @@ def _forward_selection(joints, evidence):
         for c in cands:
             c.dn -= null.get((c.cause, c.joint), 0.0)
         tau = _scored(cands, n)
-        if first is None:
-            first, tau0 = list(cands), tau
+        if "cands" not in first:
+            first["cands"], first["tau"] = list(cands), tau
         chosen = _choose(cands, evidence, models, cross)
         if chosen is None:
             break
@@ -480,8 +491,54 @@ def _forward_selection(joints, evidence):
             models[j], dropped = _backward(models[j], n, evidence)
             steps = [s for s in steps if (s["candidate"].cause, s["candidate"].joint)
                      not in {(c, j + 1) for c in dropped}]
-    _rechain(models, cross, steps)
-    return models, cross, steps, first or [], tau0
+    return steps
+
+
+def _swap(models, steps, done, n, evidence):
+    """On a joint whose model stays inadequate, replace one chosen cause by another effect
+    of the catalog when the joint refit of the swapped set is better by the evidence
+    threshold (greedy forward selection commits to its first step: a delay that mimics an
+    elastic lag on ramps is chosen before the elasticity that, with a backlash, explains
+    the log). Returns whether a swap was made."""
+    swapped = False
+    for j, m in enumerate(models):
+        keys = [k for k, p in m.parts.items() if p.k > 0]
+        if not keys or select.adequacy(m.residual / np.sqrt(m.variance), 1.0)[0]:
+            continue
+        nll_cur, s2 = m.robust()
+        tau = select.tempering(m.residual / np.sqrt(m.variance + s2))
+        n_eff = max(n / tau, 2.0)
+        best = None
+        for key in keys:
+            base = select.JointModel(m.d, {k: p for k, p in m.parts.items() if k != key})
+            for alt in fx.MEAN_EFFECTS:
+                if alt in m.parts:
+                    continue
+                part = base.fit_part(fx.effect(alt))
+                if part is None or part.fit.bound or getattr(part.fit, "reject", ""):
+                    continue
+                new = base.with_part(alt, part)
+                new = new.refit({k: fx.effect(k) for k in new.parts})
+                score = (2 * (new.robust()[0] - nll_cur) / tau
+                         + (new.k - m.k) * math.log(n_eff))
+                if score < -select.EVIDENCE and (best is None or score < best[0]):
+                    best = (score, key, alt, new)
+        if best is None:
+            continue
+        score, key, alt, new = best
+        models[j] = new
+        done.add((alt, j + 1))
+        for step in steps:
+            c = step["candidate"]
+            if (c.cause, c.joint) == (key, j + 1):
+                step["candidate"] = _Candidate(alt, j + 1, 0.0, new.parts[alt].k,
+                                               new.size(m), new.residual /
+                                               np.sqrt(new.variance), new.parts[alt].fit,
+                                               new, score)
+        evidence.append(f"joint {j + 1}: {alt} in place of {key} explains the log better "
+                        f"(BIC improves by {-score:.1f} on the joint refit): swapped")
+        swapped = True
+    return swapped
 
 
 def _could_pass(c, n):
