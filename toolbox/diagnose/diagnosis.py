@@ -1365,6 +1365,7 @@ def _statistics(design, log):
                      for c, j, p, dn, k, size in entries), key=lambda e: e[0])
     cause, joint, params, dn_best = "none", None, {}, 0.0
     eligible = [e for e in scored if e[4] >= select.MIN_EFFECT_COUNTS
+                and e[0] < -select.EVIDENCE
                 and not _levels_refute(e, log, design, smooths, evidence)]
     if eligible and eligible[0][0] < -select.EVIDENCE:
         s, cause, joint, params, _ = eligible[0]
