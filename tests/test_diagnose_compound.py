@@ -221,3 +221,23 @@ def test_quantization_growing_with_speed_is_not_jitter(tmp_path, seed):
     assert r.mode == "statistics" and r.cause == "none", r.evidence
     r = _rest_move_rest(tmp_path, seed, jitter_counts=1.0)
     assert r.cause == "sample_jitter", r.evidence
+
+
+def test_a_scale_error_of_less_than_a_count_over_the_stroke_is_not_named():
+    """A compound model leaves errors of a fraction of a count (first-order superposition of
+    a cyclic error behind a backlash); a slope of 1.0001 absorbed them and was named
+    ``resolution``. A grid scale error shows as counts gained or lost over the stroke: one
+    that adds up to less than a count is rejected, one of a few percent is not."""
+    from toolbox.diagnose import effects as fx
+
+    rng = np.random.default_rng(7)
+    delta, n = 1e-4, 3000
+    t = np.arange(n) * 1e-3
+    q_ref = 400 * delta * np.sin(2 * math.pi * 0.3 * t + rng.uniform(0, 2 * math.pi))
+    for scale, rejected in ((1.0001, True), (1.03, False)):
+        q = delta * np.floor(q_ref * scale / delta + rng.uniform())
+        d = fx.JointData(0, "revolute", delta, t, q, q_ref, np.gradient(q_ref, t),
+                         np.zeros(n))
+        fit = fx.effect("resolution").fit(d)
+        assert bool(fit.reject) == rejected, fit.reject
+        assert fit.parameters["resolution"] == pytest.approx(delta / scale, rel=2e-3)

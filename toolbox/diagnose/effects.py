@@ -171,6 +171,8 @@ class Resolution(Effect):
     The log records ``counts x Delta_nominal`` with ``counts = floor(q / Delta_true)``, so the
     recorded position is the reference scaled by ``Delta_nominal / Delta_true``: the slope of
     a least-squares line of ``q`` on ``q_ref`` gives ``resolution = Delta_nominal / slope``.
+    A scale that gains or loses less than one count over the stroke is rejected: the log
+    cannot tell it from a smooth error of a fraction of a count.
     (A grid coarser by a whole factor at the right scale is :class:`ResolutionGrid`.)
     """
 
@@ -186,7 +188,16 @@ class Resolution(Effect):
         if slope <= 0:
             return None
         res = d.delta / slope
-        return self._make(d, {"resolution": float(res)}, 1, {"resolution": float(res)})
+        f = self._make(d, {"resolution": float(res)}, 1, {"resolution": float(res)})
+        # a grid whose scale is off shows as counts gained or lost over the stroke: less
+        # than one count end to end is not told from a smooth error of a fraction of a count
+        stroke = float(np.ptp(d.q_ref)) / d.delta
+        gained = abs(slope - 1) * stroke
+        if gained < 1:
+            f.reject = (f"a scale {slope:.5f} times the design's gains or loses only "
+                        f"{gained:.2f} counts over the {stroke:.0f}-count stroke (a grid "
+                        "scale error shows as whole counts)")
+        return f
 
 
 class ResolutionGrid(Effect):
