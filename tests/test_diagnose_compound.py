@@ -95,8 +95,19 @@ def test_scenarios_name_the_hidden_cause(tmp_path, hidden, seed, design):
         assert abs(fit["stiffness"] / tp["stiffness"] - 1) < 0.1
 
 
-@pytest.mark.parametrize("hidden,seed", [("delay+additive_noise", 1), ("joint_coupling", 2),
-                                         ("none", 5), ("backlash+elasticity", 4)])
+@pytest.mark.parametrize("hidden,seed", [
+    ("delay+additive_noise", 1), ("joint_coupling", 2), ("none", 5), ("backlash+elasticity", 4),
+    # a large jitter is not first-order small: forward selection alone added a backlash for
+    # what the jitter model leaves (the backward step and the null on the current model's
+    # own replay take it out)
+    ("sample_jitter", 2016),
+    # ramps: a delay stood in for the elastic lag and then a resolution and a cyclic error
+    # for what it left; the backward step drops them once backlash and elasticity are in
+    ("backlash+elasticity", 2000),
+    # repeats and drops below a count per sample (no exact stalls): read as additive noise
+    # when the mixture was tried only on stalls
+    ("sampling_irregularity", 3004),
+])
 def test_independent_generator(tmp_path, hidden, seed):
     path = tmp_path / f"second_{hidden}.csv"
     d, truth = second.write(path, hidden, seed)
@@ -174,3 +185,59 @@ def test_a_fit_at_a_search_bound_is_not_named(tmp_path):
     r = diagnose(path, d)
     assert "delay" not in named_causes(r)
     assert any("search bound" in e for e in r.evidence), r.evidence
+
+
+def _rest_move_rest(tmp_path, seed, jitter_counts=0.0):
+    """A drive that rests, rises to speed with two time constants (a first-order rise and a
+    slow creep), is stopped hard and rests again, read by an ideal quantizer at 200 Hz with
+    positions only (the statistics replay); optionally read at mistimed instants, the
+    reading off by ``jitter_counts`` counts rms at full speed."""
+    import dataclasses
+
+    d = load_design("micromouse_wheel")
+    d = dataclasses.replace(d, sections={k: v for k, v in d.sections.items() if k != "log"})
+    delta, dt = d.joints[0].resolution, 1 / d.rate_hz
+    rng = np.random.default_rng(seed)
+    t = np.arange(800) * dt
+    t0, t1 = rng.uniform(0.8, 1.5), rng.uniform(2.8, 3.5)
+    speed = -rng.uniform(8, 12) * delta / dt
+    tau1, tau2 = rng.uniform(0.05, 0.12), rng.uniform(0.15, 0.3)
+    s = np.clip(t - t0, 0, t1 - t0)
+    q = speed * (0.8 * (s - tau1 * (1 - np.exp(-s / tau1)))
+                 + 0.2 * (s - tau2 * (1 - np.exp(-s / tau2))))
+    q = q + jitter_counts * delta * rng.standard_normal(len(t)) * np.gradient(q, t) / speed
+    path = tmp_path / f"drive_{seed}_{jitter_counts}.csv"
+    write_canonical_csv(path, t, {"q1": np.floor((q - rng.uniform(0, delta)) / delta) * delta})
+    return diagnose(path, d)
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_quantization_growing_with_speed_is_not_jitter(tmp_path, seed):
+    """An ideal quantizer's second differences are zero at rest and up to a count squared at
+    speed: against a global nominal variance that growth read as sample jitter (the old
+    statistics replay named it on every such log). A real jitter of a count at speed is
+    still named."""
+    r = _rest_move_rest(tmp_path, seed)
+    assert r.mode == "statistics" and r.cause == "none", r.evidence
+    r = _rest_move_rest(tmp_path, seed, jitter_counts=1.0)
+    assert r.cause == "sample_jitter", r.evidence
+
+
+def test_a_scale_error_of_less_than_a_count_over_the_stroke_is_not_named():
+    """A compound model leaves errors of a fraction of a count (first-order superposition of
+    a cyclic error behind a backlash); a slope of 1.0001 absorbed them and was named
+    ``resolution``. A grid scale error shows as counts gained or lost over the stroke: one
+    that adds up to less than a count is rejected, one of a few percent is not."""
+    from toolbox.diagnose import effects as fx
+
+    rng = np.random.default_rng(7)
+    delta, n = 1e-4, 3000
+    t = np.arange(n) * 1e-3
+    q_ref = 400 * delta * np.sin(2 * math.pi * 0.3 * t + rng.uniform(0, 2 * math.pi))
+    for scale, rejected in ((1.0001, True), (1.03, False)):
+        q = delta * np.floor(q_ref * scale / delta + rng.uniform())
+        d = fx.JointData(0, "revolute", delta, t, q, q_ref, np.gradient(q_ref, t),
+                         np.zeros(n))
+        fit = fx.effect("resolution").fit(d)
+        assert bool(fit.reject) == rejected, fit.reject
+        assert fit.parameters["resolution"] == pytest.approx(delta / scale, rel=2e-3)

@@ -171,6 +171,8 @@ class Resolution(Effect):
     The log records ``counts x Delta_nominal`` with ``counts = floor(q / Delta_true)``, so the
     recorded position is the reference scaled by ``Delta_nominal / Delta_true``: the slope of
     a least-squares line of ``q`` on ``q_ref`` gives ``resolution = Delta_nominal / slope``.
+    A scale that gains or loses less than one count over the stroke is rejected: the log
+    cannot tell it from a smooth error of a fraction of a count.
     (A grid coarser by a whole factor at the right scale is :class:`ResolutionGrid`.)
     """
 
@@ -186,7 +188,16 @@ class Resolution(Effect):
         if slope <= 0:
             return None
         res = d.delta / slope
-        return self._make(d, {"resolution": float(res)}, 1, {"resolution": float(res)})
+        f = self._make(d, {"resolution": float(res)}, 1, {"resolution": float(res)})
+        # a grid whose scale is off shows as counts gained or lost over the stroke: less
+        # than one count end to end is not told from a smooth error of a fraction of a count
+        stroke = float(np.ptp(d.q_ref)) / d.delta
+        gained = abs(slope - 1) * stroke
+        if gained < 1:
+            f.reject = (f"a scale {slope:.5f} times the design's gains or loses only "
+                        f"{gained:.2f} counts over the {stroke:.0f}-count stroke (a grid "
+                        "scale error shows as whole counts)")
+        return f
 
 
 class ResolutionGrid(Effect):
@@ -699,6 +710,11 @@ class JointCoupling:
                         z, V, note="motor-coordinate errors")
 
 
+#: likelihood odds at which a sample reads as a neighbour's instant (screening of
+#: :class:`SamplingIrregularity`)
+SHIFT_ODDS = 100.0
+
+
 class SamplingIrregularity:
     """Samples repeated, dropped or taken off their recorded instants (a logger fault shared
     by all joints): sample k holds the reading of instant ``t_k + s_k dt + e_k`` with
@@ -707,7 +723,7 @@ class SamplingIrregularity:
     error of std ``timing_std_s``.
 
     Fit: maximum likelihood of the three-component mixture by expectation-maximization (the
-    shifts are latent), the timing std by a bounded search inside each iteration.
+    shifts are latent), alternating with a bounded search of the timing std.
     """
 
     cause = "sampling_irregularity"
@@ -716,14 +732,9 @@ class SamplingIrregularity:
         n_s, n_j = Q.shape
         if n_s < 100:
             return None
-        # a repeated or dropped sample holds exactly its neighbour's value while a joint
-        # moves by a count or more per sample (which always changes its count): without
-        # such stalls there is no repeat or drop to fit (a timing error alone is
-        # sample_jitter)
-        moving = np.any(np.abs(np.diff(means, axis=0)) >= deltas, axis=1)
-        stalls = np.all(np.diff(Q, axis=0) == 0, axis=1) & moving
-        if int(np.count_nonzero(stalls)) < 3:
-            return None
+        # no gate on exact stalls (a repeat holding its neighbour while a joint moves by a
+        # count per sample): below a count per sample a repeat or drop moves the reading by
+        # a fraction of a count, which the mixture still sees on every joint at once
         shifted = []
         for s in (-1, 0, 1):
             m = np.roll(means, -s, axis=0)
@@ -734,6 +745,12 @@ class SamplingIrregularity:
             shifted.append(m)
         pi = np.array([0.01, 0.98, 0.01])
         jit = 0.0
+        # screen: a repeat or drop is seen only where a sample is far better explained by
+        # a neighbour's instant than by its own (odds of SHIFT_ODDS to 1 over all joints);
+        # with fewer than 3 such samples the mixture has nothing to fit
+        ll = [-0.5 * np.sum((Q - m) ** 2 / V, axis=1) for m in shifted]
+        if int(np.count_nonzero(np.maximum(ll[0], ll[2]) - ll[1] > math.log(SHIFT_ODDS))) < 3:
+            return None
 
         def comp_ll(jit):
             var = V + (VEL * jit) ** 2
@@ -745,20 +762,23 @@ class SamplingIrregularity:
             mx = ll.max(axis=1, keepdims=True)
             return float(-np.sum(mx[:, 0] + np.log(np.exp(ll - mx).sum(axis=1)))), ll, mx
 
-        for _ in range(12):
-            _, ll, mx = total(pi, jit)
-            w = np.exp(ll - mx)
-            w /= w.sum(axis=1, keepdims=True)
-            pi_new = np.clip(w.mean(axis=0), 1e-6, 1)
-            pi_new /= pi_new.sum()
+        # alternate: the fractions by expectation-maximization given the timing std, then
+        # the timing std given the fractions (a bounded search), twice
+        for _ in range(2):
+            for _ in range(12):
+                _, ll, mx = total(pi, jit)
+                w = np.exp(ll - mx)
+                w /= w.sum(axis=1, keepdims=True)
+                pi_new = np.clip(w.mean(axis=0), 1e-6, 1)
+                pi_new /= pi_new.sum()
+                done = np.max(np.abs(pi_new - pi)) < 1e-5
+                pi = pi_new
+                if done:
+                    break
             best = scipy.optimize.minimize_scalar(
-                lambda lj: total(pi_new, math.exp(lj))[0], method="bounded",
-                bounds=(math.log(dt * 1e-6), math.log(dt)))
-            jit_new = math.exp(best.x) if best.fun < total(pi_new, 0.0)[0] else 0.0
-            done = np.max(np.abs(pi_new - pi)) < 1e-5 and abs(jit_new - jit) < 1e-3 * dt
-            pi, jit = pi_new, jit_new
-            if done:
-                break
+                lambda lj: total(pi, math.exp(lj))[0], method="bounded",
+                bounds=(math.log(dt * 1e-6), math.log(dt)), options={"xatol": 1e-2})
+            jit = math.exp(best.x) if best.fun < total(pi, 0.0)[0] else 0.0
         nll, ll, _ = total(pi, jit)
         pick = np.argmax(ll, axis=1)
         m_best = np.choose(pick[:, None].repeat(n_j, axis=1), shifted)
