@@ -18,11 +18,11 @@ from toolbox.diagnose.log import read_log
 
 ROOT = Path(__file__).resolve().parents[1]
 SETS = ("lara8-dual-encoder", "micromouse-encoders", "sts3215-backlash")
-# (set, design, log file, joints, samples as SOURCE.md states) for the logs today's reader
-# maps (the servo logs' ISO 8601 time column is not a number)
+# (set, design, log file, joints, samples as SOURCE.md states) for the logs a design maps
 LOGS = (("lara8-dual-encoder", "lara8_axis3", "validate.csv", 1, 1832),
         ("lara8-dual-encoder", "lara8_arm", "jogging_linear_mass.csv", 6, 1247),
-        ("micromouse-encoders", "micromouse_wheel", "encoders3.csv", 1, 770))
+        ("micromouse-encoders", "micromouse_wheel", "encoders3.csv", 1, 770),
+        ("sts3215-backlash", "sts3215_backlash", "motor_telemetry_single.csv", 1, 273))
 FILE_ROW = re.compile(r"`([\w.-]+\.(?:csv|mat))`.*?`([0-9a-f]{64})`")
 FIGURE_ROW = re.compile(r"^\|\s*`([\w.]+)`\s*\|\s*([-+0-9.eE]+|True|False)\s*\|\s*$")
 
@@ -94,6 +94,19 @@ def test_design_reads_the_log(name, design, file, joints, rows):
     log = read_log(str(ROOT / "data" / name / file), load_design(design))
     assert (log.n_samples, log.n_joints) == (rows, joints)
     assert np.all(np.isfinite(log.q))
+
+
+def test_servo_time_stamps_read_as_the_independent_analysis_times_them():
+    """The ISO 8601 column, read by tics, gives SOURCE.md's period figures (the analysis
+    parses the stamps with its own code)."""
+    name = "sts3215-backlash"
+    _files(name)
+    stated = _stated_figures(name)
+    log = read_log(str(ROOT / "data" / name / "motor_telemetry_single.csv"),
+                   load_design("sts3215_backlash"))
+    dt_ms = 1e3 * np.diff(log.t)
+    assert _agrees(np.median(dt_ms), stated["single.period_ms"])
+    assert _agrees(dt_ms.std(), stated["single.period_std_ms"])
 
 
 def _diagnose(name, design, file):
