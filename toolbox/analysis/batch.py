@@ -125,12 +125,8 @@ _HEAD = """
    every point the same input). Returns 0, or 1 when the function failed at a point. */
 """
 
-_SCALAR = """
-__attribute__((visibility("default")))
-int {vector_entry}(void) {{
-    return 0;
-}}
-
+#: the batch entry's signature and CasADi's work arrays, shared by both loops
+_ENTRY = """
 __attribute__((visibility("default")))
 int {entry}(long n, const casadi_real* const* in, const long* in_step,
             casadi_real* const* out, const long* out_step) {{
@@ -138,7 +134,14 @@ int {entry}(long n, const casadi_real* const* in, const long* in_step,
     casadi_real* res[{sz_res}];
     casadi_int iw[{sz_iw}];
     casadi_real w[{sz_w}];
-    long k;
+"""
+
+_SCALAR = """
+__attribute__((visibility("default")))
+int {vector_entry}(void) {{
+    return 0;
+}}
+""" + _ENTRY + """    long k;
     int i;
 
     for (i = 0; i < {sz_arg}; i++) arg[i] = 0;
@@ -209,15 +212,7 @@ __attribute__((visibility("default")))
 int {vector_entry}(void) {{
     return vector_trig();
 }}
-
-__attribute__((visibility("default")))
-int {entry}(long n, const casadi_real* const* in, const long* in_step,
-            casadi_real* const* out, const long* out_step) {{
-    const casadi_real* arg[{sz_arg}];
-    casadi_real* res[{sz_res}];
-    casadi_int iw[{sz_iw}];
-    casadi_real w[{sz_w}];
-    /* per block: the angles of the sines (point after point), PAD, those of the cosines */
+""" + _ENTRY + """    /* per block: the angles of the sines (point after point), PAD, those of the cosines */
     casadi_real angle[BLOCK * (N_SIN + N_COS) + 2 * PAD], sine[BLOCK * N_SIN + PAD],
         cosine[BLOCK * N_COS + PAD];
     int vector = vector_trig();
