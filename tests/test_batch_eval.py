@@ -1,7 +1,7 @@
 """The batch evaluation of CasADi functions (compiled C, exact or with vector sines and
 cosines, and the numpy fallback) against CasADi's own evaluation; the compiled library's
 cache; the generic sigma grid against the Jacobian route, for built-in and ``expressions``
-kinematics, and against the Phantom's Jacobian by complex-step differentiation."""
+kinematics, and against the Phantom's Jacobian by central differences."""
 
 import casadi as ca
 import numpy as np

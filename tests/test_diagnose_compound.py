@@ -45,7 +45,7 @@ def test_compound_causes_are_all_named_with_their_parameters(tmp_path, hidden, s
         delta = d.resolutions[hid["joint"] - 1]
         tp = hid["parameters"]
         if hid["cause"] == "backlash":
-            # refitted jointly with the other effect: within a third of a count
+            # refitted jointly with the other effect: within 0.35 of a count
             assert abs(fit["width"] - tp["width"]) < 0.35 * delta
         elif hid["cause"] == "cyclic_error":
             assert abs(fit["amplitude"] - tp["amplitude"]) < 0.15 * delta

@@ -177,8 +177,9 @@ class FmuBlock(Block):
 
     def binary(self, unzipdir):
         """Path of the FMU's shared library for this platform inside ``unzipdir``."""
-        folder = "linux64" if self.fmi == "2" else "x86_64-linux"
-        return Path(unzipdir) / "binaries" / folder / f"{self.model}.so"
+        from toolbox.fmi.build import PLATFORM_DIR
+
+        return Path(unzipdir) / "binaries" / PLATFORM_DIR[self.fmi] / f"{self.model}.so"
 
     def spec(self):
         """The model's :class:`~toolbox.models.spec.ModelSpec` when it is a tics FMU, else None."""

@@ -129,7 +129,6 @@ typedef struct {
 
 /* conversion buffers for one FMI call */
 typedef struct {
-    double *r;
     int *i;                        /* fmi2Integer, fmi3Int32, fmi2Boolean */
     bool *b;                       /* fmi3Boolean */
 } io_buf;
@@ -630,12 +629,11 @@ int tics_run(const tics_plan *p, double *trace, long *done_steps, char *err, int
         n_ss_ch = p->ss_io_off[p->n_ss] + 1;
     }
     double *vals = calloc((size_t)max_io, sizeof(double));
-    io_buf buf = {calloc((size_t)max_io, sizeof(double)), calloc((size_t)max_io, sizeof(int)),
-                  calloc((size_t)max_io, sizeof(bool))};
+    io_buf buf = {calloc((size_t)max_io, sizeof(int)), calloc((size_t)max_io, sizeof(bool))};
     double *ssx = calloc((size_t)n_ss_x, sizeof(double));
     double *held = calloc((size_t)n_ss_ch, sizeof(double));
     double *scratch = calloc((size_t)max_x, sizeof(double));
-    if (!fmu || !spec || !Y || !U || !ss_x_off || !vals || !buf.r || !buf.i || !buf.b ||
+    if (!fmu || !spec || !Y || !U || !ss_x_off || !vals || !buf.i || !buf.b ||
         !ssx || !held || !scratch) {
         rc = fail(err, errlen, "out of memory");
         goto done;
@@ -759,7 +757,6 @@ done:
     free(U);
     free(ss_x_off);
     free(vals);
-    free(buf.r);
     free(buf.i);
     free(buf.b);
     free(ssx);

@@ -34,7 +34,7 @@ from toolbox.diagnose import plant_effects as pe
 from toolbox.diagnose import residual_tests as rt
 from toolbox.diagnose import select
 from toolbox.diagnose.effects import gaussian_nll
-from toolbox.diagnose.log import Log, read_log
+from toolbox.diagnose.log import Log, read_log, sensors
 from toolbox.diagnose.replay import encoder_parameters, simulate_encoder
 from toolbox.errors import UserError
 
@@ -238,10 +238,6 @@ def _sensor_reference(design, log, i):
 
 def _motor_resolution(design, i):
     """Motor-side sensor resolution referred to joint ``i`` [rad or m], or None."""
-    try:
-        from toolbox.diagnose.log import sensors
-    except ImportError:
-        return None
     res = sensors(design).motor_resolution
     return res[i] if i < len(res) else None
 
@@ -277,7 +273,7 @@ def _replay_mean(d, mean, phase=0.0):
     encoder (an ideal quantizer of the joint's grid, zero offset matched to the log, then
     moved by ``phase`` counts)."""
     # a grid coarser by a whole factor is replayed as it is (see _coarse_grids)
-    delta = d.delta * max(fx.count_step_gcd(d.q, d.delta), 1)
+    delta = d.delta * fx.count_step_gcd(d.q, d.delta)
     # encoder zero: truncation puts q - mean in (-Delta, 0] about the offset
     offset = float(np.mean(d.q - mean) + delta / 2) + phase * delta
     offset -= delta * math.floor(offset / delta)
@@ -411,14 +407,14 @@ def _null_gains(models, done, cross, only):
         # the quantization structure of either reading, joint or motor coordinates
         coupled = _current_replay(models, cross)
         cands = _joint_candidates(coupled, done, only)
-        _under_cross(cands, coupled, _replayed_cross(coupled, cross), len(coupled[0].d.t))
+        _under_cross(cands, coupled, _replayed_cross(cross), len(coupled[0].d.t))
         for c in cands:
             key = (c.cause, c.joint)
-            gains[key] = min(gains.get(key, 0.0), c.dn, 0.0)
+            gains[key] = min(gains.get(key, 0.0), c.dn)
     return gains
 
 
-def _replayed_cross(replay, cross):
+def _replayed_cross(cross):
     """The cross-joint effects of the current model, on its own replay (the coupling matrix
     kept; repeated and dropped samples are not replayed, so they are left out)."""
     return {k: v for k, v in cross.items() if k == "joint_coupling"}
@@ -653,7 +649,7 @@ def _coarse_grids(models, cross, steps, done):
 def _choose(cands, evidence, models, cross):
     """The best candidate that passes: BIC gain, an interior fit, a size that quantization
     cannot fake, and a model that gets better on the gain metric."""
-    small = False
+    small, current = False, None        # current: the model's gain metric, once needed
     for c in cands:
         if c.score >= -select.EVIDENCE:
             return None
@@ -674,12 +670,14 @@ def _choose(cands, evidence, models, cross):
                                 "quantization")
             small = True
             continue
+        if current is None:
+            current = _total_nll(models, cross)
         if c.joint is not None:
             trial = list(models)
             trial[c.joint - 1] = c.model
-            worse = _total_nll(trial, cross) >= _total_nll(models, cross)
+            worse = _total_nll(trial, cross) >= current
         else:
-            worse = c.fit.nll() >= _total_nll(models, cross)
+            worse = c.fit.nll() >= current
         if worse:
             evidence.append(f"{c.cause} on {where} would make the model worse on the gain "
                             "metric (it only trades spread for mean): not named")
@@ -698,46 +696,40 @@ def _white_share(r, s2, r_null):
 
 
 def _variance_step(models, cross, evidence, null_residuals):
-    """The spread that remains: white noise beyond quantization, or a grid coarser by a
-    whole factor (count steps all multiples of g), decided on the final mean model with
-    the variance fixed (a fitted scale would absorb exactly these)."""
+    """The spread that remains, as white noise beyond quantization (``additive_noise``),
+    decided on the final mean model with the variance fixed (a fitted scale would absorb
+    exactly this); a grid coarser by a whole factor is :func:`_coarse_grids`'s."""
     steps, tried = [], {}
     n = len(models[0].d.t)
     if "joint_coupling" in cross:
         return steps, tried     # the motor-coordinate model already predicts the spread
     irregular = cross.get("sampling_irregularity")
+    cause = "additive_noise"
     for j, m in enumerate(models):
         r, v = m.residual, m.variance
         if irregular is not None:
             r, v = irregular.residual[:, j], irregular.variance[:, j]
-        nll0 = gaussian_nll(r, v)
-        opts = []
         s2 = fx.excess_variance(r, v)
-        if s2 > 0:
-            opts.append(("additive_noise", {"noise_std": math.sqrt(s2)}, v + s2,
-                         {"noise_std": math.sqrt(s2)}))
-        best = None
-        for cause, params, var, enc in opts:
-            z = r / np.sqrt(var)
-            tau = select.tempering(z)
-            score = 2 * (gaussian_nll(r, var) - nll0) / tau + math.log(max(n / tau, 2.0))
-            size = math.sqrt(max(np.mean(var - v), 0.0)) / m.d.delta
-            if best is None or score < best[0]:
-                best = (score, cause, params, var, enc, size, z, tau)
-        if best is None:
+        if s2 <= 0:
             continue
-        score, cause, params, var, enc, size, z, tau = best
+        params = {"noise_std": math.sqrt(s2)}
+        var = v + s2
+        z = r / np.sqrt(var)
+        tau = select.tempering(z)
+        score = (2 * (gaussian_nll(r, var) - gaussian_nll(r, v)) / tau
+                 + math.log(max(n / tau, 2.0)))
+        size = math.sqrt(max(np.mean(var - v), 0.0)) / m.d.delta
         tried[(cause, j + 1)] = (score, params)
         if score >= -select.EVIDENCE or size < select.MIN_EFFECT_COUNTS:
             continue
         ok, why = select.adequacy(z, tau)
         white = _white_share(r, float(np.mean(var - v)), null_residuals[j])
-        if cause == "additive_noise" and white < 0.5:
+        if white < 0.5:
             evidence.append(f"joint {j + 1}: the spread beyond quantization is not white "
                             f"(only {100 * max(white, 0):.0f} % of it shows in the sample "
                             "differences): a slowly varying error, not additive_noise")
             continue
-        if not ok and cause == "additive_noise":
+        if not ok:
             evidence.append(f"joint {j + 1}: the spread beyond quantization is not white "
                             f"noise ({'; '.join(why)}): not named additive_noise")
             continue
@@ -748,6 +740,7 @@ def _variance_step(models, cross, evidence, null_residuals):
                             f"{-quiet:+.1f} there): what the first-order model of the "
                             "chosen effect leaves at speed, not additive_noise")
             continue
+        enc = dict(params)
         fit = fx.Fit(cause, j + 1, params, 1, r, var, enc)
         before = _total_nll(models, cross)
         part = select.Part(fit, v)
@@ -849,10 +842,9 @@ def _reference(design, logs):
     plots = {"t": joints[0].t, "deltas": design.resolutions,
              "nominal": {f"q{d.index + 1}": select.JointModel(d).residual for d in joints}}
     tests_after, extension, fitted = {}, {}, None
-    named = [s for s in steps]
     if bad:
         plots["extended"] = {f"q{m.d.index + 1}": m.residual for m in partial if m.parts}
-    if named:
+    if steps:
         plots["extended"] = {f"q{m.d.index + 1}": m.residual for m in models if m.parts}
         for m in models:
             if m.parts:
@@ -860,9 +852,9 @@ def _reference(design, logs):
                 tests_after[f"q{d.index + 1}"] = rt.battery(d.t, m.residual, d.delta,
                                                             q=d.q_ref, v=d.v, a=d.a)
         extension = {"effects": _effects_table(causes)}
-        c0 = named[0]["candidate"]
+        c0 = steps[0]["candidate"]
         fitted = _fmu_fit(c0, models)
-        if c0.joint is not None and len(named) == 1:
+        if c0.joint is not None and len(steps) == 1:
             evidence.append(_resimulate(design, joints[c0.joint - 1], c0.fit))
     first_c = causes[0] if causes and causes[0]["cause"] != "unexplained" else None
     diag = Diagnosis(logs[0].path, design, "reference", cause,
@@ -1341,7 +1333,7 @@ def _statistics(design, log):
         var0 = np.maximum(local, delta ** 2 / 12)
 
         def nll(var, x=d2 - d2.mean()):
-            return float(0.5 * np.sum(np.log(2 * np.pi * var) + x * x / var))
+            return gaussian_nll(x, var)
 
         nominal_nll[i] = nll(var0)
         extra = fx.excess_variance(d2 - d2.mean(), var0) / 6
@@ -1367,7 +1359,7 @@ def _statistics(design, log):
     eligible = [e for e in scored if e[4] >= select.MIN_EFFECT_COUNTS
                 and e[0] < -select.EVIDENCE
                 and not _levels_refute(e, log, design, smooths, evidence)]
-    if eligible and eligible[0][0] < -select.EVIDENCE:
+    if eligible:
         s, cause, joint, params, _ = eligible[0]
         dn_best = [e for e in entries if e[0] == cause and e[1] == joint][0][3]
         jt = design.joints[joint - 1]

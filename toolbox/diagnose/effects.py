@@ -25,7 +25,7 @@ import numpy as np
 import scipy.ndimage
 import scipy.optimize
 
-from toolbox.diagnose.residual_tests import position_spectrum
+from toolbox.diagnose.residual_tests import count_steps, position_spectrum
 
 CAUSES = ("none", "resolution", "cyclic_error", "backlash", "delay", "sample_jitter",
           "additive_noise", "missed_counts", "joint_coupling", "coulomb_friction",
@@ -119,8 +119,7 @@ class Fit:
 
     def nll(self):
         """Gaussian negative log-likelihood [nat]."""
-        r, s2 = self.residual, self.variance
-        return float(0.5 * np.sum(np.log(2 * np.pi * s2) + r * r / s2))
+        return gaussian_nll(self.residual, self.variance)
 
 
 def _pqn(d):
@@ -228,8 +227,7 @@ class ResolutionGrid(Effect):
 def count_step_gcd(q, delta, min_steps=10):
     """Greatest common divisor of the nonzero count steps of a position (1 with fewer than
     ``min_steps`` steps)."""
-    steps = np.abs(np.rint(np.diff(q) / delta).astype(np.int64))
-    nz = steps[steps != 0]
+    _, nz = count_steps(q, delta)
     return int(np.gcd.reduce(nz)) if nz.size >= min_steps else 1
 
 

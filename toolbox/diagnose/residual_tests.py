@@ -261,11 +261,16 @@ def lag_test(t, q_meas, q_ref, max_lag=50):
         {"kind": "xcorr", "x": np.arange(-max_lag, max_lag + 1), "y": win})
 
 
+def count_steps(q, delta):
+    """A position's steps in counts of ``delta`` (signed) and the sizes of the nonzero ones."""
+    steps = np.rint(np.diff(q) / delta).astype(np.int64)
+    return steps, np.abs(steps[steps != 0])
+
+
 def count_step_test(q_meas, delta):
     """Greatest common divisor of the nonzero count steps: with 10 or more steps a common
     factor > 1 by chance is negligible for moving data."""
-    steps = np.rint(np.diff(q_meas) / delta).astype(np.int64)
-    nz = np.abs(steps[steps != 0])
+    steps, nz = count_steps(q_meas, delta)
     g = int(np.gcd.reduce(nz)) if nz.size else 0
     return TestResult(
         "count_step_gcd", float(g), 1.0, g > 1 and nz.size >= 10,

@@ -150,19 +150,20 @@ class JointModel:
         self.parts = dict(parts or {})
         self.pqn = np.full(len(d.t), d.delta ** 2 / 12 + d.ref_var)
 
-    def shift(self, exclude=None):
+    def _sum(self, attr, exclude):
         out = np.zeros(len(self.d.t))
         for c, p in self.parts.items():
             if c != exclude:
-                out = out + p.shift
+                out = out + getattr(p, attr)
         return out
 
+    def shift(self, exclude=None):
+        """The parts' change of the modelled mean, but ``exclude``'s."""
+        return self._sum("shift", exclude)
+
     def extra(self, exclude=None):
-        out = np.zeros(len(self.d.t))
-        for c, p in self.parts.items():
-            if c != exclude:
-                out = out + p.extra
-        return out
+        """The parts' extra variance, but ``exclude``'s."""
+        return self._sum("extra", exclude)
 
     def data_for(self, cause):
         """The joint data a part ``cause`` is fitted on: the other parts' mean removed and
