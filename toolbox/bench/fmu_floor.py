@@ -27,7 +27,6 @@ from pathlib import Path
 import numpy as np
 
 from toolbox.cosim import kernel
-from toolbox.cosim.blocks import communication_times
 from toolbox.cosim.master_fmpy import needed_outputs
 from toolbox.errors import UserError
 from toolbox.fmi.build import fmi_headers
@@ -65,15 +64,7 @@ def _library():
         digest = hashlib.sha256(text + " ".join(CFLAGS).encode()).hexdigest()[:16]
         path = cache_dir("cosim") / f"fmu_floor-{digest}.so"
         if not path.is_file():
-            cc = kernel._compiler()
-            path.parent.mkdir(parents=True, exist_ok=True)
-            with atomic_path(path) as tmp:
-                proc = subprocess.run([cc, *CFLAGS, f"-I{fmi_headers()}", str(SOURCE), "-o",
-                                       str(tmp), "-ldl"], capture_output=True, text=True,
-                                      check=False)
-                if proc.returncode != 0:
-                    raise UserError(f"building the FMU floor harness failed: "
-                                    f"{proc.stderr.strip()[:1500]}")
+            kernel._compile(path, [SOURCE], ["-ldl"], "the FMU floor harness")
         lib = ctypes.CDLL(str(path))
         lib.tics_floor_run.argtypes = [_P(_FloorPlan), _dbls, ctypes.c_char_p, ctypes.c_int]
         lib.tics_floor_run.restype = ctypes.c_int
@@ -102,9 +93,9 @@ def _replayed_inputs(diagram, duration):
         cols = []
         for p, port in b.inputs.items():
             ref = sources.get(f"{b.name}.{p}")
-            cols.append(run[ref][:-1] if ref else np.full(len(run.times) - 1, port.start))
+            cols.append(run[ref][:-1] if ref else np.full(len(run.t) - 1, port.start))
         inputs[b.name] = (list(b.inputs), np.column_stack(cols) if cols else
-                          np.zeros((len(run.times) - 1, 0)))
+                          np.zeros((len(run.t) - 1, 0)))
     return run, inputs
 
 
@@ -195,7 +186,7 @@ def _driver():
 
 def _prepare(diagram, duration, workdir):
     run, inputs = _replayed_inputs(diagram, duration)
-    times, n = communication_times(diagram.dt, duration)
+    times, n = run.t, len(run.t) - 1        # the loop's own grid, replayed as it ran
     needed = needed_outputs(diagram)
     return run, n, {name: _Alone(diagram.blocks[name], names, u, sorted(needed[name]), times,
                                  workdir) for name, (names, u) in inputs.items()}
