@@ -1,26 +1,20 @@
 """Shared helpers of tests/test_cosim_*.py: the FMUs of the co-simulation, built once per
-test session into a temporary folder."""
+test run into the run's build cache (tests/conftest.py)."""
 
-import atexit
-import shutil
-import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache
-from pathlib import Path
 
 from toolbox.systems.teleop import MODELS
-from toolbox.fmi.build import build_fmu
-
-_ROOT = Path(tempfile.mkdtemp(prefix="tics-cosim-tests-"))
-atexit.register(shutil.rmtree, _ROOT, True)
+from toolbox.fmi.build import build_fmu, default_fmu_dir
 
 
 @lru_cache(maxsize=None)
 def fmu_dir():
-    """Folder holding the teleoperation FMUs (built once per session, gcc in 2 processes)."""
+    """Folder holding the teleoperation FMUs (the test run's cache, shared by the workers;
+    gcc in 2 processes for what is not built yet)."""
     with ThreadPoolExecutor(max_workers=2) as pool:
-        list(pool.map(lambda m: build_fmu(m, "2", _ROOT), MODELS + ("sine_source3",)))
-    return _ROOT
+        list(pool.map(lambda m: build_fmu(m, "2"), MODELS + ("sine_source3",)))
+    return default_fmu_dir()
 
 
 @lru_cache(maxsize=None)

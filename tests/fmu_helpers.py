@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from toolbox.fmi.build import build_fmu, fmu_filename
+from toolbox.fmi.build import build_fmu, default_fmu_dir, fmu_filename
 from toolbox.fmi.interface import load_interface
 from toolbox.fmi.loader import instantiate, read_model_description
 
@@ -27,7 +27,8 @@ def fmu_dir(fmi):
     """Folder with :data:`MODELS` built for FMI ``fmi`` (built once per test session)."""
     from concurrent.futures import ThreadPoolExecutor
 
-    out = _ROOT / f"fmi{fmi}"
+    # the test run's build cache (tests/conftest.py): built once for both workers
+    out = default_fmu_dir()
     with ThreadPoolExecutor(max_workers=2) as pool:   # gcc runs in subprocesses
         list(pool.map(lambda m: build_fmu(m, fmi, out), MODELS))
     return out
