@@ -675,16 +675,6 @@ static inline int set_integer(rt_instance *inst, unsigned vr, int value)
     return rt_set_parameter(inst, v->index, (double)value, inst->model->params[v->index].name);
 }
 
-int rt_get_real(rt_instance *inst, unsigned vr, double *value)
-{
-    return get_real(inst, vr, value);
-}
-
-int rt_set_real(rt_instance *inst, unsigned vr, double value)
-{
-    return set_real(inst, vr, value);
-}
-
 int rt_get_integer(rt_instance *inst, unsigned vr, int *value)
 {
     return get_integer(inst, vr, value);

@@ -173,10 +173,8 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
     BEGIN("fmi3GetFloat64", READABLE)
     if (!count_ok(inst, "fmi3GetFloat64", nValueReferences, nValues))
         return fmi3Error;
-    for (size_t i = 0; i < nValueReferences; i++)
-        if (rt_get_real(inst, valueReferences[i], &values[i]) != RT_OK)
-            return fmi3Error;
-    return fmi3OK;
+    return rt_get_reals(inst, valueReferences, nValueReferences, values) == RT_OK ? fmi3OK
+                                                                                  : fmi3Error;
 }
 
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
@@ -185,10 +183,8 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
     BEGIN("fmi3SetFloat64", WRITABLE)
     if (!count_ok(inst, "fmi3SetFloat64", nValueReferences, nValues))
         return fmi3Error;
-    for (size_t i = 0; i < nValueReferences; i++)
-        if (rt_set_real(inst, valueReferences[i], values[i]) != RT_OK)
-            return fmi3Error;
-    return fmi3OK;
+    return rt_set_reals(inst, valueReferences, nValueReferences, values) == RT_OK ? fmi3OK
+                                                                                  : fmi3Error;
 }
 
 fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference valueReferences[],

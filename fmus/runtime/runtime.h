@@ -164,8 +164,6 @@ int rt_enter_init(rt_instance *inst);
 int rt_exit_init(rt_instance *inst);
 int rt_do_step(rt_instance *inst, double t, double h);
 int rt_terminate(rt_instance *inst);
-int rt_get_real(rt_instance *inst, unsigned vr, double *value);
-int rt_set_real(rt_instance *inst, unsigned vr, double value);
 int rt_get_integer(rt_instance *inst, unsigned vr, int *value);
 int rt_set_integer(rt_instance *inst, unsigned vr, int value);
 /* the same for n value references at once (one call per FMI get or set) */
