@@ -73,3 +73,26 @@ def test_cli_bad_input_leaves_no_folder_and_no_record(tmp_path):
     out = tmp_path / "fig"
     assert main(["cosim", "no_such_design", "--out", str(out)]) == 2
     assert not out.exists()   # bad input: nothing written
+
+
+def test_library_writers_record_their_run_and_the_command_owns_a_nested_one(tmp_path):
+    # A library caller of synthesize_filter(out=...) gets the record a `tics synthesize`
+    # run leaves; inside the command's own record the library adds none of its own.
+    import toolbox
+
+    out = tmp_path / "lib"
+    run = toolbox.synthesize_filter("phantom_premium", out=out, bandwidth_hz=20.0,
+                                    max_delay_s=0.02, max_order=1, mc_samples=0, front=False)
+    rec = _record(out)
+    assert rec["command"] == "toolbox.synthesize_filter" and rec["complete"]
+    assert "synthesis.json" in rec["files"] and run.summary["design_toml"]
+    assert (out / rec["files"][0]).is_file()
+    outer = tmp_path / "cli"
+    with run_record(outer, "tics synthesize"):
+        toolbox.synthesize_filter("phantom_premium", out=outer, bandwidth_hz=20.0,
+                                  max_delay_s=0.02, max_order=1, mc_samples=0, front=False)
+        assert _record(outer) == {"command": "tics synthesize", "complete": False,
+                                  "pid": os.getpid(), "files": []}
+    rec = _record(outer)
+    assert rec["command"] == "tics synthesize" and rec["complete"]
+    assert "synthesis.json" in rec["files"]

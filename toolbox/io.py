@@ -233,6 +233,10 @@ def _inside(out, rel):
     return path
 
 
+#: the output folders with a record open in this process (resolved paths)
+_OPEN_RECORDS = set()
+
+
 @contextlib.contextmanager
 def run_record(out, command):
     """Mark a command's output folder complete, and leave no file of an older run beside it.
@@ -247,12 +251,28 @@ def run_record(out, command):
 
     Parameters
     ----------
-    out : str or path
-        The command's ``--out`` folder.
+    out : str, path or None
+        The command's ``--out`` folder. None (nothing is written) records nothing, and so
+        does a folder whose record is already open in this process: the outer writer (the
+        ``tics`` command around a library function that records its own outputs) owns it.
     command : str
         What the record names as the writer (e.g. ``"tics cosim"``).
     """
-    out = Path(out)
+    key = Path(out).resolve() if out is not None else None
+    if key is None or key in _OPEN_RECORDS:
+        yield Path(out) if out is not None else None
+        return
+    _OPEN_RECORDS.add(key)
+    try:
+        with _recorded(Path(out), command):
+            yield Path(out)
+    finally:
+        _OPEN_RECORDS.discard(key)
+
+
+@contextlib.contextmanager
+def _recorded(out, command):
+    """:func:`run_record`'s work on one folder."""
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     previous, old_files = _recorded_files(out)

@@ -107,7 +107,9 @@ def synthesize_coupling(design, *, out=None, front=True, **options):
         _timed(timings, "verify", _verify, design, sol, o)
         sweep = _timed(timings, "tradeoff", _sweep, loop, sol, front)
     out = Path(out) if out is not None else None
-    return _outputs(design, o, spec, sol, sweep, timings, out)
+    # the outputs belong together: recorded as one run (docs/reliability.md)
+    with io.run_record(out, "toolbox.synthesize_coupling"):
+        return _outputs(design, o, spec, sol, sweep, timings, out)
 
 
 def settings(given, design):

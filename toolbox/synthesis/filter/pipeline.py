@@ -87,7 +87,9 @@ def synthesize_filter(design, *, out=None, **options):
     o = settings(options, design)
     spec, result, front = solve(design, o)
     out = Path(out) if out is not None else None
-    return _outputs(design, o, spec, result, front, out)
+    # the outputs belong together: recorded as one run (docs/reliability.md)
+    with io.run_record(out, "toolbox.synthesize_filter"):
+        return _outputs(design, o, spec, result, front, out)
 
 
 def _as_design(design):
