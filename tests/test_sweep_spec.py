@@ -67,6 +67,16 @@ def test_integer_key_stays_integer(lo, steps, n_per):
     assert all(type(v) is int for v in vary.values)
 
 
+def test_errors_carry_the_parameter_and_key_the_command_maps_to_its_flag():
+    # the command maps by the error's parameter, not by parsing its text
+    with pytest.raises(UserError) as err:
+        parse_vary("filters[0].cutoff_hz=10:1:0")
+    e = err.value
+    assert (e.parameter, e.key) == ("vary", "filters[0].cutoff_hz")
+    assert str(e).startswith("vary filters[0].cutoff_hz: expected a count n")
+    assert str(e.for_flag({"vary": "--vary"})) == "--vary " + str(e)[len("vary "):]
+
+
 @pytest.mark.parametrize("text, words", [
     ("cutoff", ["KEY=VALUES"]),
     ("filters[0].cutoff_hz=1:2", ["start:stop:n"]),

@@ -21,12 +21,17 @@ class UserError(ValueError):
     parameter : str, optional
         The argument of the library function that is wrong; the message is then prefixed with
         ``"<parameter>: "`` and :attr:`parameter` keeps the name for the command line.
+    key : str, optional
+        Which part of the argument is wrong (a sweep's ``vary`` key, a scheduler address):
+        the prefix is then ``"<parameter> <key>: "``.
     """
 
-    def __init__(self, message="", parameter=None):
+    def __init__(self, message="", parameter=None, key=None):
         self.parameter = parameter
+        self.key = key
         self.detail = str(message)
-        super().__init__(f"{parameter}: {message}" if parameter else str(message))
+        head = f"{parameter} {key}" if parameter and key is not None else parameter
+        super().__init__(f"{head}: {message}" if parameter else str(message))
 
     def for_flag(self, flags):
         """The same error naming a command-line flag instead of the parameter.
@@ -45,14 +50,14 @@ class UserError(ValueError):
         flag = flags.get(self.parameter) if self.parameter else None
         if flag is None:
             return self
-        return UserError(self.detail, parameter=flag)
+        return UserError(self.detail, parameter=flag, key=self.key)
 
 
 class DesignError(UserError):
     """A design file is invalid."""
 
     def __init__(self, path, key, message):
-        self.path = str(path)
-        self.key = key
-        where = f"{self.path}: {key}: " if key else f"{self.path}: "
+        where = f"{path}: {key}: " if key else f"{path}: "
         super().__init__(where + message)
+        self.path = str(path)
+        self.key = key   # the design key (after UserError's, which names no argument here)

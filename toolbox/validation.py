@@ -235,7 +235,8 @@ def check_samples(duration_s, rate_hz, where, path="<design>"):
     """``duration_s`` if ``duration_s * rate_hz`` samples fit the stated limit.
 
     ``path=None`` for a value that does not come from a design file (a function argument
-    or a command-line option): the error is then a plain UserError naming ``where``.
+    or a command-line option): the error is then a UserError naming the parameter
+    ``where``.
     """
     n = duration_s * rate_hz
     if math.isfinite(n) and n <= LIMITS["samples"] and duration_s > 0:
@@ -244,7 +245,7 @@ def check_samples(duration_s, rate_hz, where, path="<design>"):
     message = (f"{duration_s:g} s at {rate_hz:g} Hz is {n:.3g} samples; expected a positive "
                f"duration of at most {LIMITS['samples']:.0e} samples (<= {limit:g} s)")
     if path is None:
-        raise UserError(f"{where}: {message}")
+        raise UserError(message, parameter=where)
     raise DesignError(path, where, message)
 
 

@@ -6,12 +6,11 @@ message names the flag the user typed (``--bandwidth-hz: expected ...``).
 """
 
 import contextlib
-import re
 
 from toolbox.errors import UserError
 
 #: Parameters whose flag is not ``--`` + the name with dashes.
-RENAMED = {"configuration": "--at", "duration_s": "--duration"}
+RENAMED = {"configuration": "--at", "duration_s": "--duration", "mc_duration_s": "--mc-duration"}
 
 
 def flag(name):
@@ -30,14 +29,3 @@ def flag_errors(*names):
         if exc.parameter in known:
             raise exc.for_flag({exc.parameter: flag(exc.parameter)}) from None
         raise
-
-
-def flag_prefix(exc, flags):
-    """``exc`` with the parameter name that begins its message replaced by its flag, for
-    library messages that name a parameter and then a key (``vary filters[0].cutoff_hz:
-    ...`` reads ``--vary filters[0].cutoff_hz: ...``); other errors unchanged."""
-    text = str(exc)
-    head = re.match(r"[a-z_]+", text)
-    if head and head.group(0) in flags and text[head.end():head.end() + 1] in (" ", ":"):
-        return UserError(flags[head.group(0)] + text[head.end():])
-    return exc

@@ -8,8 +8,7 @@ found before any point runs.
 import json
 import sys
 
-from toolbox.commands.flags import flag_prefix
-from toolbox.errors import UserError
+from toolbox.commands.flags import flag_errors
 from toolbox.sweep.evaluate import EVALUATIONS, MC_RUNS
 
 
@@ -60,17 +59,14 @@ def format_text(s):
     return "\n".join(lines)
 
 
-#: the sweep library's parameter names -> this command's flags
-SWEEP_FLAGS = {"vary": "--vary", "evaluate": "--evaluate", "mc_runs": "--mc-runs",
-               "mc_duration_s": "--mc-duration", "workers": "--workers",
-               "scheduler": "--scheduler", "out": "--out"}
+#: the sweep library's parameters that are this command's flags (commands/flags.py)
+SWEEP_PARAMETERS = ("vary", "evaluate", "mc_runs", "mc_duration_s", "workers", "scheduler",
+                    "out")
 
 
 def run(args):
-    try:
+    with flag_errors(SWEEP_PARAMETERS):
         return _run(args)
-    except UserError as exc:
-        raise flag_prefix(exc, SWEEP_FLAGS) from None
 
 
 def _run(args):

@@ -56,28 +56,28 @@ def check_evaluation(evaluation, design, varies, options):
     UserError
     """
     if evaluation not in EVALUATIONS:
-        raise UserError(f"evaluate: expected one of {list(EVALUATIONS)}, found {evaluation!r}")
+        raise UserError(parameter="evaluate", message=f"expected one of {list(EVALUATIONS)}, found {evaluation!r}")
     seeded = any(v.is_seed for v in varies)
     if evaluation == "predict":
         if seeded:
-            raise UserError("vary seed: the predict evaluation is deterministic, so every "
+            raise UserError(parameter="vary", key="seed", message="the predict evaluation is deterministic, so every "
                             "seed would give the same rows; use evaluate montecarlo")
         return
     if design.trajectory is None:
-        raise UserError(f"evaluate montecarlo: design {design.name!r} ({design.path}) has no "
+        raise UserError(parameter="evaluate", key="montecarlo", message=f"design {design.name!r} ({design.path}) has no "
                         f"[trajectory] table; expected a sinusoidal trajectory to simulate")
     if not any(f.derivative_order == 1 for f in design.filters):
-        raise UserError(f"evaluate montecarlo: design {design.name!r} has no velocity filter "
+        raise UserError(parameter="evaluate", key="montecarlo", message=f"design {design.name!r} has no velocity filter "
                         f"(derivative_order = 1) in [[filters]]")
     # validation needs numpy: imported here so that the `tics` parser stays light
     from toolbox.validation import LIMITS, check_samples
 
     runs = options.get("mc_runs", MC_RUNS)
     if isinstance(runs, bool) or not isinstance(runs, int) or not 2 <= runs <= LIMITS["runs"]:
-        raise UserError(f"mc_runs: expected an integer in 2..{LIMITS['runs']}, found {runs!r}")
+        raise UserError(parameter="mc_runs", message=f"expected an integer in 2..{LIMITS['runs']}, found {runs!r}")
     duration = options.get("mc_duration_s")
     if duration is not None and not (math.isfinite(duration) and duration > 0):
-        raise UserError(f"mc_duration_s: expected a positive duration [s], found {duration!r}")
+        raise UserError(parameter="mc_duration_s", message=f"expected a positive duration [s], found {duration!r}")
     if duration is not None:
         check_samples(duration, design.rate_hz, "mc_duration_s", None)
 

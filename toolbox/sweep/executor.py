@@ -73,7 +73,7 @@ class LocalExecutor:
         if workers is None:
             workers = os.cpu_count() or 1
         if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-            raise UserError(f"workers: expected a positive integer, found {workers!r}")
+            raise UserError(parameter="workers", message=f"expected a positive integer, found {workers!r}")
         self.workers = workers
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload(["toolbox.sweep.evaluate", "toolbox.analysis.predict",
@@ -120,7 +120,7 @@ class DaskExecutor:
         try:
             import distributed
         except ModuleNotFoundError:
-            raise UserError("scheduler: needs the 'distributed' package (pip install "
+            raise UserError(parameter="scheduler", message="needs the 'distributed' package (pip install "
                             "distributed) to reach a Dask cluster") from None
         self._distributed = distributed
         kwargs = {"timeout": CONNECT_TIMEOUT_S, "set_as_default": False}
@@ -131,7 +131,7 @@ class DaskExecutor:
         try:
             self._client = distributed.Client(**kwargs)
         except (OSError, TimeoutError, ValueError) as exc:
-            raise UserError(f"scheduler {address}: could not connect to a Dask scheduler "
+            raise UserError(parameter="scheduler", key=address, message=f"could not connect to a Dask scheduler "
                             f"({type(exc).__name__}: {' '.join(str(exc).split())}); expected "
                             f"tcp://HOST:PORT or a scheduler file") from None
         self.address = address
@@ -149,12 +149,12 @@ class DaskExecutor:
         try:
             versions = self._client.run(_worker_version)
         except (ImportError, ModuleNotFoundError) as exc:
-            raise UserError(f"scheduler {self.address}: the Dask workers cannot import the "
+            raise UserError(parameter="scheduler", key=self.address, message=f"the Dask workers cannot import the "
                             f"toolbox ({exc}); install tics on every worker") from None
         wrong = {w: v for w, v in versions.items() if v != toolbox.__version__}
         if wrong:
             w, v = next(iter(wrong.items()))
-            raise UserError(f"scheduler {self.address}: worker {w} runs tics {v}, expected "
+            raise UserError(parameter="scheduler", key=self.address, message=f"worker {w} runs tics {v}, expected "
                             f"{toolbox.__version__} (the same version as this command)")
         self.n_workers = len(versions)
 
@@ -182,7 +182,7 @@ def open_executor(scheduler=None, workers=None):
     """A :class:`DaskExecutor` when ``scheduler`` is given, else a :class:`LocalExecutor`."""
     if scheduler:
         if workers is not None:
-            raise UserError("workers: applies to local runs; a Dask cluster (scheduler) "
+            raise UserError(parameter="workers", message="applies to local runs; a Dask cluster (scheduler) "
                             "brings its own workers")
         return DaskExecutor(scheduler)
     return LocalExecutor(workers)

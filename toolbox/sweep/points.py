@@ -84,7 +84,7 @@ def resolve_varies(raw, path, varies):
     keys = [v.key for v in varies]
     repeated = sorted({k for k in keys if keys.count(k) > 1})
     if repeated:
-        raise UserError(f"vary {repeated[0]}: given more than once; expected each key once")
+        raise UserError(parameter="vary", key=repeated[0], message=f"given more than once; expected each key once")
     out = []
     for vary in varies:
         if vary.is_seed:
@@ -99,7 +99,7 @@ def resolve_varies(raw, path, varies):
                 parse_design(probe, path)
             except DesignError as exc:
                 if exc.key == vary.key:
-                    raise UserError(f"vary {vary.key}: {exc}") from None
+                    raise UserError(parameter="vary", key=vary.key, message=f"{exc}") from None
                 raise
         out.append(vary)
     return tuple(out)
@@ -122,7 +122,7 @@ def build_points(raw, path, varies):
     """
     total = math.prod(len(v.values) for v in varies)
     if total > MAX_POINTS:
-        raise UserError(f"vary: {' x '.join(str(len(v.values)) for v in varies)} = {total} "
+        raise UserError(parameter="vary", message=f"{' x '.join(str(len(v.values)) for v in varies)} = {total} "
                         f"points; expected at most {MAX_POINTS} per sweep")
     points = []
     for index, combo in enumerate(itertools.product(*(v.values for v in varies))):

@@ -136,7 +136,7 @@ def run_sweep(design, vary, out="out/sweep", scheduler=None, workers=None, evalu
     t0 = time.perf_counter()
     varies = [v if isinstance(v, Vary) else parse_vary(v) for v in (vary or [])]
     if not varies:
-        raise UserError("vary: expected at least one KEY=VALUES (e.g. "
+        raise UserError(parameter="vary", message="expected at least one KEY=VALUES (e.g. "
                         "filters[0].cutoff_hz=10:200:20)")
     raw, path, base = load_base(design)
     varies = resolve_varies(raw, path, varies)

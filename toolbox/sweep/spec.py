@@ -95,13 +95,13 @@ def parse_key(key):
         If the key is not of the form ``name[i].name...``.
     """
     if not key:
-        raise UserError(f"vary: expected KEY=VALUES with a key such as {_EXAMPLES}, "
+        raise UserError(parameter="vary", message=f"expected KEY=VALUES with a key such as {_EXAMPLES}, "
                         f"found an empty key")
     path = []
     for segment in key.split("."):
         m = _SEGMENT.match(segment)
         if m is None:
-            raise UserError(f"vary {key}: expected a dotted key such as {_EXAMPLES} "
+            raise UserError(parameter="vary", key=key, message=f"expected a dotted key such as {_EXAMPLES} "
                             f"(0-based [i] indices), found the segment {segment!r}")
         path.append(m.group(1))
         path.extend(int(i) for i in _INDEX.findall(m.group(2)))
@@ -117,7 +117,7 @@ def _scalar(key, text):
         except ValueError:
             continue
         if not math.isfinite(v):
-            raise UserError(f"vary {key}: expected finite values, found {s!r}")
+            raise UserError(parameter="vary", key=key, message=f"expected finite values, found {s!r}")
         return v
     if s in ("true", "false"):
         return s == "true"
@@ -128,9 +128,9 @@ def _number(key, text, what):
     try:
         v = float(text)
     except ValueError:
-        raise UserError(f"vary {key}: expected a number for {what}, found {text!r}") from None
+        raise UserError(parameter="vary", key=key, message=f"expected a number for {what}, found {text!r}") from None
     if not math.isfinite(v):
-        raise UserError(f"vary {key}: expected a finite number for {what}, found {text!r}")
+        raise UserError(parameter="vary", key=key, message=f"expected a finite number for {what}, found {text!r}")
     return v
 
 
@@ -142,20 +142,20 @@ def _range(key, body):
         parts = parts[1:]
     form = "log:start:stop:n" if log else "start:stop:n"
     if len(parts) != 3:
-        raise UserError(f"vary {key}: expected {form}, found {body!r}")
+        raise UserError(parameter="vary", key=key, message=f"expected {form}, found {body!r}")
     start = _number(key, parts[0], "start")
     stop = _number(key, parts[1], "stop")
     try:
         n = int(parts[2])
     except ValueError:
-        raise UserError(f"vary {key}: expected an integer count n >= 1 in {form}, "
+        raise UserError(parameter="vary", key=key, message=f"expected an integer count n >= 1 in {form}, "
                         f"found {parts[2]!r}") from None
     if not 1 <= n <= MAX_POINTS:
-        raise UserError(f"vary {key}: expected a count n in 1..{MAX_POINTS} in {form}, "
+        raise UserError(parameter="vary", key=key, message=f"expected a count n in 1..{MAX_POINTS} in {form}, "
                         f"found {n}")
     if log:
         if start <= 0 or stop <= 0:
-            raise UserError(f"vary {key}: log spacing needs start > 0 and stop > 0, "
+            raise UserError(parameter="vary", key=key, message=f"log spacing needs start > 0 and stop > 0, "
                             f"found {start:g} and {stop:g}")
         values = np.geomspace(start, stop, n)
     else:
@@ -176,13 +176,13 @@ def parse_values(key, body):
         type by :func:`coerce_values`).
     """
     if not body.strip():
-        raise UserError(f"vary {key}: expected values after '=' (start:stop:n, "
+        raise UserError(parameter="vary", key=key, message=f"expected values after '=' (start:stop:n, "
                         f"log:start:stop:n or a,b,c), found nothing")
     if ":" in body:
         return _range(key, body)
     items = body.split(",")
     if any(not item.strip() for item in items):
-        raise UserError(f"vary {key}: expected a comma-separated list a,b,c, found an empty "
+        raise UserError(parameter="vary", key=key, message=f"expected a comma-separated list a,b,c, found an empty "
                         f"item in {body!r}")
     return tuple(_scalar(key, item) for item in items)
 
@@ -205,7 +205,7 @@ def parse_vary(text):
         On malformed syntax, naming the key and the expected form.
     """
     if "=" not in text:
-        raise UserError(f"vary: expected KEY=VALUES (e.g. filters[0].cutoff_hz=10:200:20), "
+        raise UserError(parameter="vary", message=f"expected KEY=VALUES (e.g. filters[0].cutoff_hz=10:200:20), "
                         f"found {text!r}")
     key, body = text.split("=", 1)
     key = key.strip()
@@ -214,10 +214,10 @@ def parse_vary(text):
     if key == SEED:
         values = _integers(key, values)
         if any(v < 0 for v in values):
-            raise UserError(f"vary seed: expected non-negative integer seeds, found "
+            raise UserError(parameter="vary", key="seed", message=f"expected non-negative integer seeds, found "
                             f"{[v for v in values if v < 0][:3]}")
     if len(set(values)) != len(values):
-        raise UserError(f"vary {key}: expected distinct values, found repeats in {body!r}")
+        raise UserError(parameter="vary", key=key, message=f"expected distinct values, found repeats in {body!r}")
     return Vary(key=key, path=path, values=values, text=text)
 
 
@@ -225,12 +225,12 @@ def _integers(key, values):
     out = []
     for v in values:
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise UserError(f"vary {key}: an integer key; expected integers, found {v!r}")
+            raise UserError(parameter="vary", key=key, message=f"an integer key; expected integers, found {v!r}")
         if isinstance(v, float):
             r = round(v)
             # A log range over integers lands a few ulps off them (geomspace).
             if not math.isclose(v, r, rel_tol=1e-9, abs_tol=1e-9):
-                raise UserError(f"vary {key}: an integer key; the values include {v!r}, "
+                raise UserError(parameter="vary", key=key, message=f"an integer key; the values include {v!r}, "
                                 f"not an integer (choose n so the range steps by whole numbers)")
             v = r
         out.append(int(v))
@@ -264,23 +264,23 @@ def lookup(raw, vary):
         last = depth == len(vary.path) - 1
         if isinstance(part, int):
             if not isinstance(node, list):
-                raise UserError(f"vary {vary.key}: {where} is not an array; expected a key "
+                raise UserError(parameter="vary", key=vary.key, message=f"{where} is not an array; expected a key "
                                 f"without [{part}]")
             if part >= len(node):
-                raise UserError(f"vary {vary.key}: {where} has {len(node)} entries "
+                raise UserError(parameter="vary", key=vary.key, message=f"{where} has {len(node)} entries "
                                 f"(indices 0..{len(node) - 1}), found index {part}")
             node = node[part]
             where = f"{where}[{part}]"
             continue
         if not isinstance(node, dict):
-            raise UserError(f"vary {vary.key}: {where} is an array; expected an index "
+            raise UserError(parameter="vary", key=vary.key, message=f"{where} is an array; expected an index "
                             f"{where}[i] before .{part}")
         if part not in node:
             here = where or "the design"
             known = sorted(node)
             if (not last or depth == 0 or vary.path[0] in EXTENSION_SECTIONS
                     or tuple(vary.path[:depth]) in FREE_FORM_TABLES):
-                raise UserError(f"vary {vary.key}: {here} has no key {part!r}; expected one "
+                raise UserError(parameter="vary", key=vary.key, message=f"{here} has no key {part!r}; expected one "
                                 f"of {known}")
             return None
         node = node[part]
@@ -288,7 +288,7 @@ def lookup(raw, vary):
     if isinstance(node, (dict, list)):
         kind = "a table" if isinstance(node, dict) else "an array"
         hint = f"{where}[0]" if isinstance(node, list) else f"{where}.<name>"
-        raise UserError(f"vary {vary.key}: {where} is {kind}; expected a single value "
+        raise UserError(parameter="vary", key=vary.key, message=f"{where} is {kind}; expected a single value "
                         f"such as {hint}")
     return node
 
@@ -312,7 +312,7 @@ def coerce_values(vary, current):
     if isinstance(current, bool):
         bad = [v for v in vary.values if not isinstance(v, bool)]
         if bad:
-            raise UserError(f"vary {vary.key}: a true/false key; expected true,false, "
+            raise UserError(parameter="vary", key=vary.key, message=f"a true/false key; expected true,false, "
                             f"found {bad[0]!r}")
         values = vary.values
     elif isinstance(current, int):
@@ -320,20 +320,20 @@ def coerce_values(vary, current):
     elif isinstance(current, float):
         bad = [v for v in vary.values if isinstance(v, (bool, str))]
         if bad:
-            raise UserError(f"vary {vary.key}: a number key (now {current!r}); expected "
+            raise UserError(parameter="vary", key=vary.key, message=f"a number key (now {current!r}); expected "
                             f"numbers, found {bad[0]!r}")
         values = tuple(float(v) for v in vary.values)
     elif isinstance(current, str):
         bad = [v for v in vary.values if not isinstance(v, str)]
         if bad:
-            raise UserError(f"vary {vary.key}: a string key (now {current!r}); expected "
+            raise UserError(parameter="vary", key=vary.key, message=f"a string key (now {current!r}); expected "
                             f"strings, found {bad[0]!r}")
         values = vary.values
     else:
-        raise UserError(f"vary {vary.key}: cannot vary a value of type "
+        raise UserError(parameter="vary", key=vary.key, message=f"cannot vary a value of type "
                         f"{type(current).__name__}")
     if len(set(values)) != len(values):
-        raise UserError(f"vary {vary.key}: expected distinct values, found repeats after "
+        raise UserError(parameter="vary", key=vary.key, message=f"expected distinct values, found repeats after "
                         f"conversion: {list(values)}")
     return Vary(vary.key, vary.path, values, vary.text)
 

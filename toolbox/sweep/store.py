@@ -73,7 +73,7 @@ class SweepLock:
             fh.seek(0)
             holder = fh.read().strip() or "unknown"
             fh.close()
-            raise UserError(f"out {self.path.parent}: another sweep (pid {holder}) is "
+            raise UserError(parameter="out", key=self.path.parent, message=f"another sweep (pid {holder}) is "
                             f"running on this folder; wait for it to finish or choose "
                             f"another --out") from None
         fh.seek(0)
