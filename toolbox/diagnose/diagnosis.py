@@ -225,6 +225,7 @@ class _Candidate:
     fit: object                 # Fit or CrossFit
     model: object = None        # the extended JointModel (per-joint effects)
     score: float = math.inf
+    confounded: str = ""        # why another candidate explains the same (not named)
 
 
 def _sensor_reference(design, log, i):
@@ -330,6 +331,7 @@ def _joint_candidates(models, done, only=None):
     out = []
     for j, m in enumerate(models):
         base, _ = m.robust()
+        mine = []
         for cause in fx.MEAN_EFFECTS:
             if (cause, j + 1) in done or (only is not None and (cause, j + 1) not in only):
                 continue
@@ -338,9 +340,45 @@ def _joint_candidates(models, done, only=None):
                 continue
             new = m.with_part(cause, part)
             nll, s2 = new.robust()
-            out.append(_Candidate(cause, j + 1, nll - base, part.k, new.size(m),
-                                  new.residual / np.sqrt(new.variance + s2), part.fit, new))
+            mine.append(_Candidate(cause, j + 1, nll - base, part.k, new.size(m),
+                                   new.residual / np.sqrt(new.variance + s2), part.fit, new))
+        if only is None:
+            _scale_or_torsion(m, mine)
+        out += mine
     return out
+
+
+#: two candidates that explain the same deflection between the two sensors of a joint
+CONFOUNDED = ("resolution", "elasticity")
+
+
+def _scale_or_torsion(m, cands):
+    """A scale between the two readings of a joint (``resolution``: the gear ratio or a
+    grid scale) and a torque-proportional deflection (``elasticity``) explain the same
+    residual wherever the logged effort follows the position (gravity over a stroke), so
+    where the effort is logged each is tested against the other on the same data: both are
+    refitted jointly, and each must still pay by the evidence threshold with the other in
+    the model (BIC, tempered by the joint fit's residual). One that does not is marked
+    (``confounded``): it is not named, and said so; when neither pays given the other, the
+    evidence cannot tell them apart and neither is named. The joint refit decides where the
+    two act at once."""
+    by = {c.cause: c for c in cands if c.cause in CONFOUNDED}
+    if len(by) < 2 or any(getattr(c.fit, "reject", "") or c.fit.bound for c in by.values()):
+        return
+    both = by["resolution"].model.with_part("elasticity", by["elasticity"].model.parts[
+        "elasticity"])
+    both = both.refit({k: fx.effect(k) for k in both.parts})
+    nll_both, s2 = both.robust()
+    tau = select.tempering(both.residual / np.sqrt(both.variance + s2))
+    n_eff = max(len(m.d.t) / tau, 2.0)
+    for cause, other in (CONFOUNDED, CONFOUNDED[::-1]):
+        c = by[cause]
+        rest = by[other].model.robust()[0]
+        score = 2 * (nll_both - rest) / tau + c.dk * math.log(n_eff)
+        if score >= -select.EVIDENCE:
+            c.confounded = (f"with {other} refitted jointly it gains only {-score:.1f} in BIC "
+                            f"(the {other} alone explains the same deflection between the two "
+                            "sensors)")
 
 
 def _cross_candidates(models, cross, only=None):
@@ -355,7 +393,7 @@ def _cross_candidates(models, cross, only=None):
     V = np.column_stack([m.variance for m in models])
     deltas = np.array([m.d.delta for m in models])
     if len(models) >= 2 and "joint_coupling" not in cross:
-        f = fx.JointCoupling().fit(R, V)
+        f = fx.JointCoupling().fit(R, V, np.column_stack([m.d.q for m in models]), deltas)
         if f is not None:
             M = np.array(f.parameters["matrix"])
             cov = np.linalg.inv(M) @ np.diag(V.mean(axis=0)) @ np.linalg.inv(M).T
@@ -383,13 +421,38 @@ def _cross_candidates(models, cross, only=None):
 NULL_PHASES = (0.0, 0.25, 0.5, 0.75)
 
 
-def _null_gains(models, done, cross, only):
+def _null_gains(models, done, cross, only, cache=None):
     """NLL change of the candidates ``only`` (a set of (cause, joint)) on the current
     model's own replay (:func:`_current_replay`): structure of exact quantization that the
     Gaussian likelihood misses (e.g. the aliased sawtooth of constant-speed motion), not
-    evidence of an effect; subtracted from the gains on the log."""
+    evidence of an effect; subtracted from the gains on the log.
+
+    ``cache`` (a dict kept over the forward steps) holds the gains of per-joint candidates
+    with the joint model they were computed for: without a cross-joint effect a joint's
+    replay depends on its own model only, so a joint that a step left unchanged is not
+    replayed and refitted again."""
     if not only:
         return {}
+    gains = {}
+    if cache is not None and not cross:
+        for key in [k for k in only if k[1] is not None]:
+            hit = cache.get(key)
+            if hit is not None and hit[0] is models[key[1] - 1]:
+                gains[key] = hit[1]
+        only = {k for k in only if k not in gains}
+        if not only:
+            return gains
+    found = _replay_gains(models, done, cross, only)
+    if cache is not None and not cross:
+        for key in only:
+            if key[1] is not None:
+                cache[key] = (models[key[1] - 1], found.get(key, 0.0))
+    gains.update(found)
+    return gains
+
+
+def _replay_gains(models, done, cross, only):
+    """The gains of :func:`_null_gains`, computed."""
     replay = _current_replay(models)
     cands = _joint_candidates(replay, done, only)
     if not cross:
@@ -457,6 +520,7 @@ def _forward_selection(joints, evidence):
 def _forward_steps(models, cross, steps, done, n, evidence, first):
     """The forward steps (see :func:`_forward_selection`); ``first`` records the first
     step's candidates and tempering time."""
+    cache = {}
     for _ in range(MAX_STEPS):
         cands = _joint_candidates(models, done)
         if len(cross) == 0:
@@ -465,7 +529,7 @@ def _forward_steps(models, cross, steps, done, n, evidence, first):
             _under_cross(cands, models, cross, n)
         # the null correction only matters to candidates that could pass without it
         null = _null_gains(models, done, cross,
-                           {(c.cause, c.joint) for c in cands if _could_pass(c, n)})
+                           {(c.cause, c.joint) for c in cands if _could_pass(c, n)}, cache)
         for c in cands:
             c.dn -= null.get((c.cause, c.joint), 0.0)
         tau = _scored(cands, n)
@@ -657,6 +721,13 @@ def _choose(cands, evidence, models, cross):
         if getattr(c.fit, "reject", ""):
             evidence.append(f"{c.cause} on {where} improves BIC by {-c.score:.1f} but "
                             f"{c.fit.reject}: rejected")
+            continue
+        if c.confounded:
+            line = (f"{c.cause} on {where} improves BIC by {-c.score:.1f} but "
+                    f"{c.confounded}: not told apart, not named")
+            if not any(e.startswith(line.split(" improves")[0] + " improves") and
+                       c.confounded in e for e in evidence):
+                evidence.append(line)
             continue
         if c.fit.bound:
             evidence.append(f"{c.cause} on {where} improves BIC by {-c.score:.1f} but its fit "

@@ -659,7 +659,10 @@ class JointCoupling:
 
     Fit: maximum likelihood of the joint errors under ``cov(e) = M^-1 D M^-T`` over the
     off-diagonal entries of ``M`` (unit diagonal), ``D`` the per-joint model variance:
-    ``NLL = sum_k 0.5 |D_k^-1/2 M e_k|^2 + 0.5 sum log D_k - N log|det M|``.
+    ``NLL = sum_k 0.5 |D_k^-1/2 M e_k|^2 + 0.5 sum log D_k - N log|det M|``. Second moments
+    pin ``M`` down only to a few hundredths (the quantization errors of sampled motion are
+    not exactly uniform and uncorrelated), so when the recorded joints ``Q`` are given, every
+    row is then refined on the motor grid (:func:`motor_grid_row`).
     """
 
     cause = "joint_coupling"
@@ -672,7 +675,7 @@ class JointCoupling:
             return math.inf
         return float(0.5 * np.sum(np.log(2 * np.pi * V) + z * z / V) - len(R) * logdet)
 
-    def fit(self, R, V):
+    def fit(self, R, V, Q=None, deltas=None):
         n = R.shape[1]
         if n < 2:
             return None
@@ -703,9 +706,72 @@ class JointCoupling:
         sol = min((scipy.optimize.minimize(cost, x, method="BFGS")
                    for x in (np.zeros(len(off)), np.array(x0))), key=lambda s_: s_.fun)
         M = mat(sol.x)
+        note = "motor-coordinate errors"
+        if Q is not None:
+            rows = [motor_grid_row(M[i], Q, deltas[i], i) for i in range(n)]
+            if all(r is not None for r in rows):
+                M = self._lattice_choice(np.array(rows), R, Q, deltas)
+                note += "; every motor reading on its grid"
         z = R @ M.T
         return CrossFit(self.cause, {"matrix": M.tolist()}, len(off), self.nll(R, V, M),
-                        z, V, note="motor-coordinate errors")
+                        z, V, note=note)
+
+
+    @staticmethod
+    def _lattice_choice(M, R, Q, deltas, reach=3):
+        """Among the rows that keep every motor reading on its grid, the one whose motor
+        error is smallest. Where joint j's own reading lies on its grid, an entry ``M[i, j]``
+        is fixed by the grid only up to whole multiples of ``Delta_i / Delta_j`` (a whole
+        count of joint j is a whole count of motor i); a wrong multiple adds joint j's
+        quantization error to motor i's, whose own spans one interval (variance
+        ``Delta_i^2 / 12``). Row by row, so that the choice does not trade rows through the
+        determinant of a Gaussian likelihood."""
+        dQ = np.diff(Q, axis=0)
+        for i, j in ((i, j) for i in range(len(M)) for j in range(len(M)) if i != j):
+            step = deltas[i] / deltas[j]
+            best = (float(np.var(R @ M[i])), M[i, j])
+            for k in range(-reach, reach + 1):
+                trial = M[i].copy()
+                trial[j] += k * step
+                inc = dQ @ trial / deltas[i]
+                if k and np.max(np.abs(inc - np.rint(inc))) <= GRID_TOLERANCE:
+                    best = min(best, (float(np.var(R @ trial)), trial[j]))
+            M[i, j] = best[1]
+        return M
+
+
+#: a motor reading is on its grid when within this many counts of a whole count
+GRID_TOLERANCE = 1e-3
+
+
+def motor_grid_row(row, Q, delta, i):
+    """One row of the motor matrix refined on the motor grid, or None when the log does not
+    lie on it.
+
+    An encoder that reads the motor coordinate ``x = row . q`` records whole counts of its
+    interval ``delta``, so with the right row every increment of ``row . Q`` between two
+    samples is a whole number of counts. Under a row a few hundredths off (the covariance
+    fit) the increments round to the right counts where the joints move little per sample;
+    the off-diagonal entries then follow by linear least squares from those counts, and
+    again from all increments under the refined row. The row is returned only when every
+    increment is then whole to :data:`GRID_TOLERANCE` (an exact structure: a log of joint
+    encoders gives the unit row, one of noisy readings gives None).
+    """
+    dQ = np.diff(np.asarray(Q, float), axis=0) / delta
+    others = [j for j in range(dQ.shape[1]) if j != i]
+    row = np.array(row, float)
+    # slow samples first: a row off by up to 0.1 moves their increments by under a quarter
+    # count, so they round to the right counts
+    slow = 0.1 * np.sum(np.abs(dQ[:, others]), axis=1) < 0.25
+    for use in (slow, np.ones(len(dQ), bool), np.ones(len(dQ), bool)):
+        if np.count_nonzero(use) < 10 * len(others):
+            continue
+        counts = np.rint(dQ[use] @ row)
+        row[others] = np.linalg.lstsq(dQ[use][:, others], counts - dQ[use, i], rcond=None)[0]
+    inc = dQ @ row
+    if np.max(np.abs(inc - np.rint(inc))) > GRID_TOLERANCE:
+        return None
+    return row
 
 
 #: likelihood odds at which a sample reads as a neighbour's instant (screening of
