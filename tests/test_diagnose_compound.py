@@ -81,8 +81,8 @@ def test_scenarios_name_the_hidden_cause(tmp_path, hidden, seed, design):
     fit = _fitted(r, hid["cause"], hid["joint"])["parameters"]
     tp = hid["parameters"]
     if hidden == "joint_coupling":
-        # off-diagonal entries of 0.3..1 from the covariance of 5000 errors: se ~ 0.02
-        assert np.allclose(fit["matrix"], tp["matrix"], atol=0.08)
+        # exact to rounding on the motor grid (see test_diagnose_effects: 2.6e-15 measured)
+        assert np.allclose(fit["matrix"], tp["matrix"], rtol=0, atol=1e-9)
     elif hidden == "resolution_factor":
         assert fit["resolution"] == pytest.approx(tp["resolution"])
     elif hidden == "sampling_irregularity":
@@ -241,3 +241,41 @@ def test_a_scale_error_of_less_than_a_count_over_the_stroke_is_not_named():
         fit = fx.effect("resolution").fit(d)
         assert bool(fit.reject) == rejected, fit.reject
         assert fit.parameters["resolution"] == pytest.approx(delta / scale, rel=2e-3)
+
+
+def _sensor_pair(effort):
+    """One joint with a motor-side reference (0.3 rad sine, 1 kHz, 3 s) and a load encoder
+    (1e-4 rad) behind a transmission of stiffness 1000 N.m/rad under the given effort."""
+    from toolbox.diagnose import effects as fx
+
+    t = np.arange(3000) * 1e-3
+    q_motor = 0.3 * np.sin(2 * np.pi * 0.5 * t)
+    v = np.gradient(q_motor, t)
+    a = np.gradient(v, t)
+    u = effort(q_motor, v, a)
+    delta = 1e-4
+    q = delta * np.floor((q_motor - u / 1000.0) / delta)
+    return fx.JointData(0, "revolute", delta, t, q, q_motor, v, a, u,
+                        ref_var=(delta / 50) ** 2 / 12)
+
+
+@pytest.mark.parametrize("load,confounded", [
+    # a gravity-like effort, linear in the position: the torsion is a scale of the position
+    # (10 counts over the stroke), so a ratio error and the elasticity explain the same
+    ("position", {"resolution", "elasticity"}),
+    # an inertial and viscous effort: the torsion does not follow the position, and the
+    # scale the fit finds is the torsion's share along the position (the elasticity explains it)
+    ("motion", {"resolution"}),
+])
+def test_scale_and_torsion_are_tested_against_each_other(load, confounded):
+    from toolbox.diagnose import diagnosis as dg
+    from toolbox.diagnose import select
+
+    effort = {"position": lambda q, v, a: 2.0 + (1000.0 / 600) * q,    # 1e-3 rad of torsion
+              "motion": lambda q, v, a: 0.5 * a + 2.0 * v}[load]
+    d = _sensor_pair(effort)
+    others = {(c, 1) for c in dg.fx.MEAN_EFFECTS if c not in dg.CONFOUNDED}
+    cands = {c.cause: c for c in dg._joint_candidates([select.JointModel(d)], others)}
+    assert "elasticity" in cands
+    marked = {c for c in ("resolution", "elasticity") if c in cands and cands[c].confounded}
+    assert marked == confounded, {c: (cands[c].dn, cands[c].confounded) for c in cands}

@@ -65,11 +65,11 @@ def test_encoder_effect_is_named_and_fitted(tmp_path, cause, seed, design):
         lam = tp["rate_per_s"] * DURATION
         assert abs(fp["rate_per_s"] * DURATION - lam) <= 3 * math.sqrt(lam) + 2
     elif cause == "joint_coupling":
-        # motor-coordinate encoders: the matrix comes from the covariance of 5000 joint
-        # errors; for three joints its six off-diagonal entries are just identified by the
-        # six covariances, so an entry that is 0 can come out a few hundredths off
-        # (measured largest entry errors 0.012 and 0.06 on the two designs)
-        assert np.allclose(fp["matrix"], tp["matrix"], atol=0.1)
+        # motor-coordinate encoders: every motor reading of the log lies on its grid, and
+        # the fit refines the covariance estimate on that grid, which gives the matrix to
+        # rounding (largest entry error measured over 42 seeded logs of both generators,
+        # these two included: 2.6e-15); 1e-9 leaves room for other platforms' rounding
+        assert np.allclose(fp["matrix"], tp["matrix"], rtol=0, atol=1e-9)
     # a real gain: at least 0.02 nat per sample (noise of 0.3 Delta already gives ~0.17)
     assert r.gain["after"] < r.gain["before"] - 0.02
     assert r.candidates[0]["cause"] == cause

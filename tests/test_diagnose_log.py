@@ -695,10 +695,8 @@ def test_cli_a_design_without_robot_and_several_runs_where_the_mode_takes_one(tm
                  "--out", str(out)]) == 0
     r = json.loads((out / "diagnosis.json").read_text())
     assert r["log"] == [str(a)] and r["design"] == "bare"
-    if r["cause"] in ("none", "unexplained"):
-        assert r["causes"] == []
-    else:
-        assert r["causes"][0]["cause"] == r["cause"]
+    # an ideal quantizer (rounded positions) on a smooth motion: nothing to name
+    assert r["cause"] == "none" and r["causes"] == [], r["evidence"]
     capsys.readouterr()
     # the statistics mode (no reference, no effort) takes one run: two are refused in one line
     assert main(["diagnose", str(a), str(b), "--design", str(tmp_path / "bare.toml"),

@@ -1,7 +1,8 @@
 """Confusion matrix of the diagnosis over seeded hidden-effect logs from both generators.
 
 Run ``python -m toolbox.diagnose.confusion [N_SEEDS] [--generator first|independent|both]
-[--hidden NAME,NAME]``; it prints, per generator, a Markdown table (rows: hidden effect,
+[--hidden NAME,NAME] [--first-seed S]`` (one log: ``1 --hidden NAME --first-seed S``); it
+prints, per generator, a Markdown table (rows: hidden effect,
 columns: the named causes, joined by ``+`` in the order they were added) and the share of
 logs diagnosed right: the set of named causes equals the hidden set (``none`` for none),
 with no named cause outside it (``unexplained`` is allowed, and counted as not right).
@@ -109,6 +110,8 @@ def main(argv=None):
     parser.add_argument("--generator", choices=("first", "independent", "both"),
                         default="both")
     parser.add_argument("--hidden", help="comma-separated hidden effects (default: all)")
+    parser.add_argument("--first-seed", type=int, default=1000,
+                        help="seed of the first log of every hidden effect (default: 1000)")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     gens = ("first", "independent") if args.generator == "both" else (args.generator,)
     for gen in gens:
@@ -118,11 +121,12 @@ def main(argv=None):
         def progress(h, named, verdicts):
             print(f"  {gen} {h}: {dict(verdicts)} {dict(named)}", file=sys.stderr, flush=True)
 
-        m = confusion_matrix(args.n_seeds, gen, hidden, progress=progress)
+        m = confusion_matrix(args.n_seeds, gen, hidden, first_seed=args.first_seed,
+                             progress=progress)
         print(f"\n### {gen} generator\n")
         print(markdown(m))
-        print(f"\n{args.n_seeds} seeds per hidden effect, {time.perf_counter() - t0:.0f} s",
-              flush=True)
+        print(f"\n{args.n_seeds} seeds per hidden effect from {args.first_seed}, "
+              f"{time.perf_counter() - t0:.0f} s", flush=True)
 
 
 if __name__ == "__main__":

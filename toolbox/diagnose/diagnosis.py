@@ -284,16 +284,20 @@ def _replay_mean(d, mean, phase=0.0):
     return d.with_(q=counts * delta)
 
 
-def _current_replay(models, cross=None, phase=0.0):
+def _current_replay(models, cross=None, phase=0.0, nominal=None):
     """The current compound model's own replay: every joint's modelled disk position (the
     reference moved by the chosen effects) through the ideal quantizer, with the chosen
     parts kept as they are. What a candidate gains there, given the chosen parts, is
     structure of exact quantization of the current model (e.g. the aliased sawtooth of a
-    rescaled grid), not evidence of a further effect."""
+    rescaled grid), not evidence of a further effect. ``nominal`` (the nominal replay of
+    every joint, :func:`_nominal_replay`) stands in for the joints without effects at grid
+    phase 0."""
     if "joint_coupling" in (cross or {}):
         return _coupled_replay(models, np.array(cross["joint_coupling"].parameters["matrix"]))
-    return [select.JointModel(_replay_mean(m.d, m.d.q_ref + m.shift(), phase), m.parts)
-            for m in models]
+    return [select.JointModel(nominal[j] if nominal is not None and phase == 0.0 and
+                              not m.parts else
+                              _replay_mean(m.d, m.d.q_ref + m.shift(), phase), m.parts)
+            for j, m in enumerate(models)]
 
 
 def _coupled_replay(models, M):
@@ -376,7 +380,7 @@ def _scale_or_torsion(m, cands):
         rest = by[other].model.robust()[0]
         score = 2 * (nll_both - rest) / tau + c.dk * math.log(n_eff)
         if score >= -select.EVIDENCE:
-            c.confounded = (f"with {other} refitted jointly it gains only {-score:.1f} in BIC "
+            c.confounded = (f"with {other} refitted jointly it changes BIC by {score:+.1f} "
                             f"(the {other} alone explains the same deflection between the two "
                             "sensors)")
 
@@ -442,7 +446,7 @@ def _null_gains(models, done, cross, only, cache=None):
         only = {k for k in only if k not in gains}
         if not only:
             return gains
-    found = _replay_gains(models, done, cross, only)
+    found = _replay_gains(models, done, cross, only, (cache or {}).get("nominal"))
     if cache is not None and not cross:
         for key in only:
             if key[1] is not None:
@@ -451,9 +455,9 @@ def _null_gains(models, done, cross, only, cache=None):
     return gains
 
 
-def _replay_gains(models, done, cross, only):
+def _replay_gains(models, done, cross, only, nominal=None):
     """The gains of :func:`_null_gains`, computed."""
-    replay = _current_replay(models)
+    replay = _current_replay(models, nominal=nominal)
     cands = _joint_candidates(replay, done, only)
     if not cross:
         cands += _cross_candidates(replay, cross, only)
@@ -483,12 +487,6 @@ def _replayed_cross(cross):
     return {k: v for k, v in cross.items() if k == "joint_coupling"}
 
 
-def _null_residuals(joints):
-    """The nominal model's own replay error per joint (the quantization's share of the
-    sample-difference variance, see :func:`_white_share`)."""
-    return [select.JointModel(d).residual for d in _nominal_replay(joints)]
-
-
 def _total_nll(models, cross):
     """Non-robust NLL [nat] of the whole model (the gain metric)."""
     if "joint_coupling" in cross:
@@ -501,26 +499,27 @@ def _total_nll(models, cross):
     return sum(m.nll() for m in models)
 
 
-def _forward_selection(joints, evidence):
+def _forward_selection(joints, evidence, nominal=None):
     """Add the best candidate while one passes the criterion, refitting every chosen effect
     of its joint jointly after each step (and dropping those that no longer pay); on a joint
     the result leaves inadequate, try once to swap a chosen cause for another and go on.
+    ``nominal`` is the nominal replay (:func:`_nominal_replay`), if already built.
     Returns (models, cross, steps, first_candidates, tau)."""
     n = len(joints[0].t)
     models = [select.JointModel(d) for d in joints]
     cross, steps, done, first = {}, [], set(), {}
     _coarse_grids(models, cross, steps, done)
-    steps = _forward_steps(models, cross, steps, done, n, evidence, first)
+    steps = _forward_steps(models, cross, steps, done, n, evidence, first, nominal)
     if _swap(models, steps, done, n, evidence):
-        steps = _forward_steps(models, cross, steps, done, n, evidence, first)
+        steps = _forward_steps(models, cross, steps, done, n, evidence, first, nominal)
     _rechain(models, cross, steps)
     return models, cross, steps, first.get("cands", []), first.get("tau", 1.0)
 
 
-def _forward_steps(models, cross, steps, done, n, evidence, first):
+def _forward_steps(models, cross, steps, done, n, evidence, first, nominal=None):
     """The forward steps (see :func:`_forward_selection`); ``first`` records the first
     step's candidates and tempering time."""
-    cache = {}
+    cache = {"nominal": nominal}
     for _ in range(MAX_STEPS):
         cands = _joint_candidates(models, done)
         if len(cross) == 0:
@@ -867,8 +866,11 @@ def _reference(design, logs):
     joints = _joint_data(design, logs)
     n = len(joints[0].t)
     evidence = []
-    null_residuals = _null_residuals(joints)
-    models, cross, steps, first, tau = _forward_selection(joints, evidence)
+    # the nominal model's own replay: the null of the first step, and the quantization's
+    # share of the sample-difference variance (see _white_share)
+    nominal = _nominal_replay(joints)
+    null_residuals = [select.JointModel(d).residual for d in nominal]
+    models, cross, steps, first, tau = _forward_selection(joints, evidence, nominal)
     var_steps, var_tried = _variance_step(models, cross, evidence, null_residuals)
     steps += var_steps
     verdict, tau_end = _adequacy(models, cross)
@@ -913,10 +915,11 @@ def _reference(design, logs):
     plots = {"t": joints[0].t, "deltas": design.resolutions,
              "nominal": {f"q{d.index + 1}": select.JointModel(d).residual for d in joints}}
     tests_after, extension, fitted = {}, {}, None
-    if bad:
-        plots["extended"] = {f"q{m.d.index + 1}": m.residual for m in partial if m.parts}
+    # the partial models of the inadequate joints, the named ones of the others
+    plots["extended"] = {f"q{m.d.index + 1}": m.residual
+                         for m in (partial if bad else []) + (models if steps else [])
+                         if m.parts}
     if steps:
-        plots["extended"] = {f"q{m.d.index + 1}": m.residual for m in models if m.parts}
         for m in models:
             if m.parts:
                 d = m.d

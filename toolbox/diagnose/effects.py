@@ -708,7 +708,10 @@ class JointCoupling:
         M = mat(sol.x)
         note = "motor-coordinate errors"
         if Q is not None:
-            rows = [motor_grid_row(M[i], Q, deltas[i], i) for i in range(n)]
+            # from the covariance estimate, else from the unit row (a joint read directly)
+            rows = [next((r for r in (motor_grid_row(start, Q, deltas[i], i)
+                                      for start in (M[i], np.eye(n)[i])) if r is not None),
+                         None) for i in range(n)]
             if all(r is not None for r in rows):
                 M = self._lattice_choice(np.array(rows), R, Q, deltas)
                 note += "; every motor reading on its grid"
