@@ -258,8 +258,11 @@ def _joint_data(design, logs):
              if all(i in lg.u for lg in logs) else None)
         seg = (np.concatenate([np.full(lg.n_samples, k) for k, lg in enumerate(logs)])
                if len(logs) > 1 else None)
+        gear = sensors(design).gear_ratio
+        turn = (2 * math.pi / abs(gear[i]) if parts[0][2] == "motor-side sensor" and gear
+                and gear[i] else None)
         out.append(fx.JointData(i, jt.type, jt.resolution, t, q, qr, v, a, u, seg,
-                                None, max(p[1] for p in parts)))
+                                None, max(p[1] for p in parts), turn))
     return out
 
 

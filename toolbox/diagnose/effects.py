@@ -58,6 +58,9 @@ class JointData:
     ref_var : float
         Variance of the reference sensor's own quantization [unit^2] (0 for a
         high-resolution reference).
+    motor_turn : float or None
+        Joint motion per motor revolution [rad or m] (``2 pi / |gear_ratio|``) when the
+        reference is the motor-side sensor of a pair; None otherwise.
     """
 
     index: int
@@ -72,6 +75,7 @@ class JointData:
     seg: np.ndarray | None = None
     base_var: np.ndarray | None = None
     ref_var: float = 0.0
+    motor_turn: float | None = None
 
     @property
     def dt(self):
@@ -196,7 +200,50 @@ class Resolution(Effect):
             f.reject = (f"a scale {slope:.5f} times the design's gains or loses only "
                         f"{gained:.2f} counts over the {stroke:.0f}-count stroke (a grid "
                         "scale error shows as whole counts)")
+        elif d.motor_turn:
+            f.reject = transmission_error_alike(d, f)
         return f
+
+
+def transmission_error_alike(d, f, harmonics=(1, 2)):
+    """Why a scale between the two sensors of a pair is not told from the transmission's
+    own error, or "".
+
+    A gear train or a harmonic drive has a transmission error periodic in the motor
+    revolution (eccentricity once per turn, a harmonic drive's twice per wave-generator
+    turn). Over a stroke in which the motor turns through a small part of a revolution
+    such an error is a straight line of the position: a ratio error. The scale must
+    therefore still pay by the criterion's evidence threshold with the transmission error
+    (sine and cosine of ``harmonics`` per motor revolution, linear least squares with the
+    offset) in the model: BIC of the Gaussian likelihood with the residual scale fitted,
+    tempered by the joint fit's standardized residual (:mod:`toolbox.diagnose.select`).
+    """
+    from toolbox.diagnose.select import EVIDENCE, tempering
+
+    x, base = d.q_ref, _pqn(d)
+    w = 1.0 / np.sqrt(base)
+    y = d.center(d.q - d.q_ref)
+    ang = 2 * np.pi * x / d.motor_turn
+    periodic = [d.center(g(k * ang)) for k in harmonics for g in (np.sin, np.cos)]
+
+    def fit(cols):
+        A = np.column_stack(cols) * w[:, None]
+        r = y - np.column_stack(cols) @ np.linalg.lstsq(A, y * w, rcond=None)[0]
+        return r, excess_variance(r, base)
+
+    r_p, s_p = fit(periodic)
+    r_b, s_b = fit(periodic + [d.center(x)])
+    tau = tempering(r_b / np.sqrt(base + s_b))
+    n_eff = max(len(x) / tau, 2.0)
+    score = (2 * (gaussian_nll(r_b, base + s_b) - gaussian_nll(r_p, base + s_p)) / tau
+             + math.log(n_eff))
+    if score < -EVIDENCE:
+        return ""
+    turns = float(np.ptp(x)) / d.motor_turn
+    return (f"the motor turns through {turns:.3g} revolutions: with the transmission's error "
+            f"periodic in the motor revolution in the model the scale changes BIC by "
+            f"{score:+.1f} (a periodic error over a small part of its period is a ratio "
+            "error's straight line)")
 
 
 class ResolutionGrid(Effect):
