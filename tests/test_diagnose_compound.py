@@ -279,3 +279,23 @@ def test_scale_and_torsion_are_tested_against_each_other(load, confounded):
     assert "elasticity" in cands
     marked = {c for c in ("resolution", "elasticity") if c in cands and cands[c].confounded}
     assert marked == confounded, {c: (cands[c].dn, cands[c].confounded) for c in cands}
+
+
+@pytest.mark.parametrize("turns,named", [(0.02, False), (20.0, True)])
+def test_a_ratio_error_needs_the_motor_to_turn(turns, named):
+    """A 1 % ratio error between the sensors of a 100:1 pair, over a stroke in which the
+    motor turns 0.02 or 20 times: over a small part of a motor turn the transmission's error
+    periodic in it is the same straight line, so the scale is not told from it."""
+    from toolbox.diagnose import effects as fx
+
+    gear, delta = 100.0, 1e-5
+    turn = 2 * np.pi / gear
+    t = np.arange(4000) * 1e-3
+    q_motor = 0.5 * turns * turn * (1 - np.cos(2 * np.pi * t / 4.0))     # one stroke, back
+    v = np.gradient(q_motor, t)
+    q = delta * np.floor(1.01 * q_motor / delta)
+    d = fx.JointData(0, "revolute", delta, t, q, q_motor, v, np.gradient(v, t),
+                     ref_var=(delta / 100) ** 2 / 12, motor_turn=turn)
+    f = fx.Resolution().fit(d)
+    assert f.parameters["resolution"] == pytest.approx(delta / 1.01, rel=1e-3)
+    assert (not f.reject) == named, f.reject

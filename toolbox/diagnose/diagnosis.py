@@ -226,6 +226,7 @@ class _Candidate:
     model: object = None        # the extended JointModel (per-joint effects)
     score: float = math.inf
     confounded: str = ""        # why another candidate explains the same (not named)
+    last: float | None = None   # its score at the last step it was scored (first step's)
 
 
 def _sensor_reference(design, log, i):
@@ -537,6 +538,10 @@ def _forward_steps(models, cross, steps, done, n, evidence, first, nominal=None)
         tau = _scored(cands, n)
         if "cands" not in first:
             first["cands"], first["tau"] = list(cands), tau
+        firsts = {(x.cause, x.joint): x for x in first["cands"]}
+        for c in cands:
+            if (c.cause, c.joint) in firsts:
+                firsts[c.cause, c.joint].last = c.score
         chosen = _choose(cands, evidence, models, cross)
         if chosen is None:
             break
@@ -950,13 +955,22 @@ def _near_misses(design, first, n, tau):
     but does not establish."""
     out = []
     for c in first:
-        if not -select.EVIDENCE <= c.score < 0:
-            continue
-        if getattr(c.fit, "reject", "") or c.fit.bound or c.size < select.MIN_EFFECT_COUNTS:
+        if getattr(c.fit, "reject", "") or c.fit.bound or c.size < select.MIN_EFFECT_COUNTS \
+                or c.confounded:
             continue
         jt = design.joints[(c.joint or 1) - 1]
         where = f"joint {c.joint}" if c.joint else "all joints"
         what = _describe(c.cause, _final_parameters(c), jt.unit, jt.resolution)
+        if c.score < -select.EVIDENCE and c.last is not None:
+            out.append(f"{c.cause} on {where} ({what}) improves BIC by {-c.score:.1f} at the "
+                       f"first step but by {-c.last:.1f} once the other joints' partial "
+                       "explanations are in the model (the criterion's tempering follows the "
+                       "best candidate)" + (
+                           f", and the selection stops at {MAX_STEPS} steps"
+                           if c.last < -select.EVIDENCE else "") + "; not named")
+            continue
+        if not -select.EVIDENCE <= c.score < 0:
+            continue
         out.append(f"{c.cause} on {where} ({what}) improves BIC by {-c.score:.1f}, short of the "
                    f"{select.EVIDENCE:g} the criterion asks: the residual stays correlated "
                    f"over {tau:.0f} samples, so the {n} samples hold about {n / tau:.0f} "
