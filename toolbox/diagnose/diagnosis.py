@@ -886,6 +886,7 @@ def _reference(design, logs):
     evidence = [f"{label} nominal: {t.description}" for label, ts in tests.items()
                 for t in _failed(ts)] + evidence
     bad = [(j + 1, why) for j, (ok, why) in enumerate(verdict) if not ok]
+    chosen = {(s["candidate"].cause, s["candidate"].joint) for s in steps}
     steps = _demote(steps, {j for j, _ in bad}, evidence)
     # the extended model keeps only the named causes; the partial one shows what remains
     partial = list(models)
@@ -903,7 +904,7 @@ def _reference(design, logs):
         evidence.append(f"no candidate improves BIC by more than {select.EVIDENCE:g}; the "
                         "residual is what ideal quantization predicts")
     if not causes:
-        evidence += _near_misses(design, first, n, tau)
+        evidence += _near_misses(design, first, n, tau, chosen)
     evidence.append(f"criterion: BIC of the Gaussian likelihood with the residual scale "
                     f"fitted, tempered by the residual's autocorrelation time (tau = "
                     f"{tau:.1f} samples at the first step, N = {n}); a candidate must gain "
@@ -948,11 +949,12 @@ def _reference(design, logs):
     return diag
 
 
-def _near_misses(design, first, n, tau):
+def _near_misses(design, first, n, tau, chosen=()):
     """When nothing is named: the first step's candidates that improve BIC but fall short
     of the evidence threshold (and are not rejected by their own physics, a search bound or
     their size), said with their fit and gain, so that a user sees what the log hints at
-    but does not establish."""
+    but does not establish; and those that passed at the first step but were never chosen
+    (``chosen``: the (cause, joint) of every step, partial explanations included)."""
     out = []
     for c in first:
         if getattr(c.fit, "reject", "") or c.fit.bound or c.size < select.MIN_EFFECT_COUNTS \
@@ -962,12 +964,17 @@ def _near_misses(design, first, n, tau):
         where = f"joint {c.joint}" if c.joint else "all joints"
         what = _describe(c.cause, _final_parameters(c), jt.unit, jt.resolution)
         if c.score < -select.EVIDENCE and c.last is not None:
+            if (c.cause, c.joint) in chosen:
+                continue        # a partial explanation, said as such
+            if c.last < -select.EVIDENCE:
+                why = (f"and by {-c.last:.1f} at the last step, but the selection stops at "
+                       f"{MAX_STEPS} steps")
+            else:
+                why = (f"but by only {-c.last:.1f} once the other joints' partial "
+                       "explanations are in the model (the tempering follows each step's best "
+                       "candidate)")
             out.append(f"{c.cause} on {where} ({what}) improves BIC by {-c.score:.1f} at the "
-                       f"first step but by {-c.last:.1f} once the other joints' partial "
-                       "explanations are in the model (the criterion's tempering follows the "
-                       "best candidate)" + (
-                           f", and the selection stops at {MAX_STEPS} steps"
-                           if c.last < -select.EVIDENCE else "") + "; not named")
+                       f"first step {why}; not named")
             continue
         if not -select.EVIDENCE <= c.score < 0:
             continue
