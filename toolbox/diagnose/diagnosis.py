@@ -247,6 +247,7 @@ def _motor_resolution(design, i):
 def _joint_data(design, logs):
     """Per joint, the runs concatenated (each run keeps its own offset through ``seg``)."""
     out = []
+    gear = sensors(design).gear_ratio
     for i, jt in enumerate(design.joints):
         parts = [_sensor_reference(design, lg, i) for lg in logs]
         qr = np.concatenate([p[0] for p in parts])
@@ -259,9 +260,8 @@ def _joint_data(design, logs):
              if all(i in lg.u for lg in logs) else None)
         seg = (np.concatenate([np.full(lg.n_samples, k) for k, lg in enumerate(logs)])
                if len(logs) > 1 else None)
-        gear = sensors(design).gear_ratio
-        turn = (2 * math.pi / abs(gear[i]) if parts[0][2] == "motor-side sensor" and gear
-                and gear[i] else None)
+        # one motor revolution in joint motion, where the reference is the motor side
+        turn = (2 * math.pi / abs(gear[i]) if parts[0][2] == "motor-side sensor" else None)
         out.append(fx.JointData(i, jt.type, jt.resolution, t, q, qr, v, a, u, seg,
                                 None, max(p[1] for p in parts), turn))
     return out
@@ -429,7 +429,7 @@ def _cross_candidates(models, cross, only=None):
 NULL_PHASES = (0.0, 0.25, 0.5, 0.75)
 
 
-def _null_gains(models, done, cross, only, cache=None):
+def _null_gains(models, done, cross, only, cache=None, nominal=None):
     """NLL change of the candidates ``only`` (a set of (cause, joint)) on the current
     model's own replay (:func:`_current_replay`): structure of exact quantization that the
     Gaussian likelihood misses (e.g. the aliased sawtooth of constant-speed motion), not
@@ -438,7 +438,8 @@ def _null_gains(models, done, cross, only, cache=None):
     ``cache`` (a dict kept over the forward steps) holds the gains of per-joint candidates
     with the joint model they were computed for: without a cross-joint effect a joint's
     replay depends on its own model only, so a joint that a step left unchanged is not
-    replayed and refitted again."""
+    replayed and refitted again. ``nominal`` is the nominal replay
+    (:func:`_nominal_replay`), for the first step."""
     if not only:
         return {}
     gains = {}
@@ -450,7 +451,7 @@ def _null_gains(models, done, cross, only, cache=None):
         only = {k for k in only if k not in gains}
         if not only:
             return gains
-    found = _replay_gains(models, done, cross, only, (cache or {}).get("nominal"))
+    found = _replay_gains(models, done, cross, only, nominal)
     if cache is not None and not cross:
         for key in only:
             if key[1] is not None:
@@ -523,7 +524,7 @@ def _forward_selection(joints, evidence, nominal=None):
 def _forward_steps(models, cross, steps, done, n, evidence, first, nominal=None):
     """The forward steps (see :func:`_forward_selection`); ``first`` records the first
     step's candidates and tempering time."""
-    cache = {"nominal": nominal}
+    cache = {}
     for _ in range(MAX_STEPS):
         cands = _joint_candidates(models, done)
         if len(cross) == 0:
@@ -532,7 +533,8 @@ def _forward_steps(models, cross, steps, done, n, evidence, first, nominal=None)
             _under_cross(cands, models, cross, n)
         # the null correction only matters to candidates that could pass without it
         null = _null_gains(models, done, cross,
-                           {(c.cause, c.joint) for c in cands if _could_pass(c, n)}, cache)
+                           {(c.cause, c.joint) for c in cands if _could_pass(c, n)}, cache,
+                           nominal)
         for c in cands:
             c.dn -= null.get((c.cause, c.joint), 0.0)
         tau = _scored(cands, n)
@@ -730,11 +732,11 @@ def _choose(cands, evidence, models, cross):
                             f"{c.fit.reject}: rejected")
             continue
         if c.confounded:
-            line = (f"{c.cause} on {where} improves BIC by {-c.score:.1f} but "
-                    f"{c.confounded}: not told apart, not named")
-            if not any(e.startswith(line.split(" improves")[0] + " improves") and
-                       c.confounded in e for e in evidence):
-                evidence.append(line)
+            said = f"{c.cause} on {where} improves BIC by "
+            if not any(e.startswith(said) and e.endswith("not told apart, not named")
+                       for e in evidence):     # once, not at every step
+                evidence.append(f"{said}{-c.score:.1f} but {c.confounded}: not told apart, "
+                                "not named")
             continue
         if c.fit.bound:
             evidence.append(f"{c.cause} on {where} improves BIC by {-c.score:.1f} but its fit "

@@ -201,11 +201,11 @@ class Resolution(Effect):
                         f"{gained:.2f} counts over the {stroke:.0f}-count stroke (a grid "
                         "scale error shows as whole counts)")
         elif d.motor_turn:
-            f.reject = transmission_error_alike(d, f)
+            f.reject = transmission_error_alike(d)
         return f
 
 
-def transmission_error_alike(d, f, harmonics=(1, 2)):
+def transmission_error_alike(d, harmonics=(1, 2)):
     """Why a scale between the two sensors of a pair is not told from the transmission's
     own error, or "".
 
