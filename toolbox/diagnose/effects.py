@@ -760,8 +760,16 @@ class JointCoupling:
                                       for start in (M[i], np.eye(n)[i])) if r is not None),
                          None) for i in range(n)]
             if all(r is not None for r in rows):
-                M = self._lattice_choice(np.array(rows), R, Q, deltas)
-                note += "; every motor reading on its grid"
+                refined = self._lattice_choice(np.array(rows), R, Q, deltas)
+                # rows on the grid that are not independent (joint readings that stay on
+                # their grids under more than one matrix) are no motor coordinates: then
+                # the covariance estimate stands
+                try:
+                    np.linalg.inv(refined)
+                    M = refined
+                    note += "; every motor reading on its grid"
+                except np.linalg.LinAlgError:
+                    pass
         z = R @ M.T
         return CrossFit(self.cause, {"matrix": M.tolist()}, len(off), self.nll(R, V, M),
                         z, V, note=note)
