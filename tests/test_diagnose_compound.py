@@ -81,7 +81,8 @@ def test_scenarios_name_the_hidden_cause(tmp_path, hidden, seed, design):
     fit = _fitted(r, hid["cause"], hid["joint"])["parameters"]
     tp = hid["parameters"]
     if hidden == "joint_coupling":
-        # exact to rounding on the motor grid (see test_diagnose_effects: 2.6e-15 measured)
+        # exact to rounding on the motor grid (see test_diagnose_effects: at most 7.1e-15
+        # measured over 41 logs of both generators)
         assert np.allclose(fit["matrix"], tp["matrix"], rtol=0, atol=1e-9)
     elif hidden == "resolution_factor":
         assert fit["resolution"] == pytest.approx(tp["resolution"])

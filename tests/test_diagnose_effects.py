@@ -67,8 +67,9 @@ def test_encoder_effect_is_named_and_fitted(tmp_path, cause, seed, design):
     elif cause == "joint_coupling":
         # motor-coordinate encoders: every motor reading of the log lies on its grid, and
         # the fit refines the covariance estimate on that grid, which gives the matrix to
-        # rounding (largest entry error measured over 42 seeded logs of both generators,
-        # these two included: 2.6e-15); 1e-9 leaves room for other platforms' rounding
+        # rounding: largest entry error 2.6e-15 over 22 first-generator logs (these two and
+        # the confusion matrix's seeds 1000..1019) and 7.1e-15 over the 19 of 20 independent
+        # ones that name the coupling; 1e-9 leaves room for other platforms' rounding
         assert np.allclose(fp["matrix"], tp["matrix"], rtol=0, atol=1e-9)
     # a real gain: at least 0.02 nat per sample (noise of 0.3 Delta already gives ~0.17)
     assert r.gain["after"] < r.gain["before"] - 0.02
