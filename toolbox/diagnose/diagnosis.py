@@ -225,6 +225,8 @@ class _Candidate:
     fit: object                 # Fit or CrossFit
     model: object = None        # the extended JointModel (per-joint effects)
     score: float = math.inf
+    confounded: str = ""        # why another candidate explains the same (not named)
+    last: float | None = None   # its score at the last step it was scored (first step's)
 
 
 def _sensor_reference(design, log, i):
@@ -245,6 +247,7 @@ def _motor_resolution(design, i):
 def _joint_data(design, logs):
     """Per joint, the runs concatenated (each run keeps its own offset through ``seg``)."""
     out = []
+    gear = sensors(design).gear_ratio
     for i, jt in enumerate(design.joints):
         parts = [_sensor_reference(design, lg, i) for lg in logs]
         qr = np.concatenate([p[0] for p in parts])
@@ -257,8 +260,10 @@ def _joint_data(design, logs):
              if all(i in lg.u for lg in logs) else None)
         seg = (np.concatenate([np.full(lg.n_samples, k) for k, lg in enumerate(logs)])
                if len(logs) > 1 else None)
+        # one motor revolution in joint motion, where the reference is the motor side
+        turn = (2 * math.pi / abs(gear[i]) if parts[0][2] == "motor-side sensor" else None)
         out.append(fx.JointData(i, jt.type, jt.resolution, t, q, qr, v, a, u, seg,
-                                None, max(p[1] for p in parts)))
+                                None, max(p[1] for p in parts), turn))
     return out
 
 
@@ -283,16 +288,20 @@ def _replay_mean(d, mean, phase=0.0):
     return d.with_(q=counts * delta)
 
 
-def _current_replay(models, cross=None, phase=0.0):
+def _current_replay(models, cross=None, phase=0.0, nominal=None):
     """The current compound model's own replay: every joint's modelled disk position (the
     reference moved by the chosen effects) through the ideal quantizer, with the chosen
     parts kept as they are. What a candidate gains there, given the chosen parts, is
     structure of exact quantization of the current model (e.g. the aliased sawtooth of a
-    rescaled grid), not evidence of a further effect."""
+    rescaled grid), not evidence of a further effect. ``nominal`` (the nominal replay of
+    every joint, :func:`_nominal_replay`) stands in for the joints without effects at grid
+    phase 0."""
     if "joint_coupling" in (cross or {}):
         return _coupled_replay(models, np.array(cross["joint_coupling"].parameters["matrix"]))
-    return [select.JointModel(_replay_mean(m.d, m.d.q_ref + m.shift(), phase), m.parts)
-            for m in models]
+    return [select.JointModel(nominal[j] if nominal is not None and phase == 0.0 and
+                              not m.parts else
+                              _replay_mean(m.d, m.d.q_ref + m.shift(), phase), m.parts)
+            for j, m in enumerate(models)]
 
 
 def _coupled_replay(models, M):
@@ -330,6 +339,7 @@ def _joint_candidates(models, done, only=None):
     out = []
     for j, m in enumerate(models):
         base, _ = m.robust()
+        mine = []
         for cause in fx.MEAN_EFFECTS:
             if (cause, j + 1) in done or (only is not None and (cause, j + 1) not in only):
                 continue
@@ -338,9 +348,45 @@ def _joint_candidates(models, done, only=None):
                 continue
             new = m.with_part(cause, part)
             nll, s2 = new.robust()
-            out.append(_Candidate(cause, j + 1, nll - base, part.k, new.size(m),
-                                  new.residual / np.sqrt(new.variance + s2), part.fit, new))
+            mine.append(_Candidate(cause, j + 1, nll - base, part.k, new.size(m),
+                                   new.residual / np.sqrt(new.variance + s2), part.fit, new))
+        if only is None:
+            _scale_or_torsion(m, mine)
+        out += mine
     return out
+
+
+#: two candidates that explain the same deflection between the two sensors of a joint
+CONFOUNDED = ("resolution", "elasticity")
+
+
+def _scale_or_torsion(m, cands):
+    """A scale between the two readings of a joint (``resolution``: the gear ratio or a
+    grid scale) and a torque-proportional deflection (``elasticity``) explain the same
+    residual wherever the logged effort follows the position (gravity over a stroke), so
+    where the effort is logged each is tested against the other on the same data: both are
+    refitted jointly, and each must still pay by the evidence threshold with the other in
+    the model (BIC, tempered by the joint fit's residual). One that does not is marked
+    (``confounded``): it is not named, and said so; when neither pays given the other, the
+    evidence cannot tell them apart and neither is named. The joint refit decides where the
+    two act at once."""
+    by = {c.cause: c for c in cands if c.cause in CONFOUNDED}
+    if len(by) < 2 or any(getattr(c.fit, "reject", "") or c.fit.bound for c in by.values()):
+        return
+    both = by["resolution"].model.with_part("elasticity", by["elasticity"].model.parts[
+        "elasticity"])
+    both = both.refit({k: fx.effect(k) for k in both.parts})
+    nll_both, s2 = both.robust()
+    tau = select.tempering(both.residual / np.sqrt(both.variance + s2))
+    n_eff = max(len(m.d.t) / tau, 2.0)
+    for cause, other in (CONFOUNDED, CONFOUNDED[::-1]):
+        c = by[cause]
+        rest = by[other].model.robust()[0]
+        score = 2 * (nll_both - rest) / tau + c.dk * math.log(n_eff)
+        if score >= -select.EVIDENCE:
+            c.confounded = (f"with {other} refitted jointly it changes BIC by {score:+.1f} "
+                            f"(the {other} alone explains the same deflection between the two "
+                            "sensors)")
 
 
 def _cross_candidates(models, cross, only=None):
@@ -355,7 +401,7 @@ def _cross_candidates(models, cross, only=None):
     V = np.column_stack([m.variance for m in models])
     deltas = np.array([m.d.delta for m in models])
     if len(models) >= 2 and "joint_coupling" not in cross:
-        f = fx.JointCoupling().fit(R, V)
+        f = fx.JointCoupling().fit(R, V, np.column_stack([m.d.q for m in models]), deltas)
         if f is not None:
             M = np.array(f.parameters["matrix"])
             cov = np.linalg.inv(M) @ np.diag(V.mean(axis=0)) @ np.linalg.inv(M).T
@@ -383,14 +429,40 @@ def _cross_candidates(models, cross, only=None):
 NULL_PHASES = (0.0, 0.25, 0.5, 0.75)
 
 
-def _null_gains(models, done, cross, only):
+def _null_gains(models, done, cross, only, cache=None, nominal=None):
     """NLL change of the candidates ``only`` (a set of (cause, joint)) on the current
     model's own replay (:func:`_current_replay`): structure of exact quantization that the
     Gaussian likelihood misses (e.g. the aliased sawtooth of constant-speed motion), not
-    evidence of an effect; subtracted from the gains on the log."""
+    evidence of an effect; subtracted from the gains on the log.
+
+    ``cache`` (a dict kept over the forward steps) holds the gains of per-joint candidates
+    with the joint model they were computed for: without a cross-joint effect a joint's
+    replay depends on its own model only, so a joint that a step left unchanged is not
+    replayed and refitted again. ``nominal`` is the nominal replay
+    (:func:`_nominal_replay`), for the first step."""
     if not only:
         return {}
-    replay = _current_replay(models)
+    gains = {}
+    if cache is not None and not cross:
+        for key in [k for k in only if k[1] is not None]:
+            hit = cache.get(key)
+            if hit is not None and hit[0] is models[key[1] - 1]:
+                gains[key] = hit[1]
+        only = {k for k in only if k not in gains}
+        if not only:
+            return gains
+    found = _replay_gains(models, done, cross, only, nominal)
+    if cache is not None and not cross:
+        for key in only:
+            if key[1] is not None:
+                cache[key] = (models[key[1] - 1], found.get(key, 0.0))
+    gains.update(found)
+    return gains
+
+
+def _replay_gains(models, done, cross, only, nominal=None):
+    """The gains of :func:`_null_gains`, computed."""
+    replay = _current_replay(models, nominal=nominal)
     cands = _joint_candidates(replay, done, only)
     if not cross:
         cands += _cross_candidates(replay, cross, only)
@@ -420,12 +492,6 @@ def _replayed_cross(cross):
     return {k: v for k, v in cross.items() if k == "joint_coupling"}
 
 
-def _null_residuals(joints):
-    """The nominal model's own replay error per joint (the quantization's share of the
-    sample-difference variance, see :func:`_white_share`)."""
-    return [select.JointModel(d).residual for d in _nominal_replay(joints)]
-
-
 def _total_nll(models, cross):
     """Non-robust NLL [nat] of the whole model (the gain metric)."""
     if "joint_coupling" in cross:
@@ -438,25 +504,27 @@ def _total_nll(models, cross):
     return sum(m.nll() for m in models)
 
 
-def _forward_selection(joints, evidence):
+def _forward_selection(joints, evidence, nominal=None):
     """Add the best candidate while one passes the criterion, refitting every chosen effect
     of its joint jointly after each step (and dropping those that no longer pay); on a joint
     the result leaves inadequate, try once to swap a chosen cause for another and go on.
+    ``nominal`` is the nominal replay (:func:`_nominal_replay`), if already built.
     Returns (models, cross, steps, first_candidates, tau)."""
     n = len(joints[0].t)
     models = [select.JointModel(d) for d in joints]
     cross, steps, done, first = {}, [], set(), {}
     _coarse_grids(models, cross, steps, done)
-    steps = _forward_steps(models, cross, steps, done, n, evidence, first)
+    steps = _forward_steps(models, cross, steps, done, n, evidence, first, nominal)
     if _swap(models, steps, done, n, evidence):
-        steps = _forward_steps(models, cross, steps, done, n, evidence, first)
+        steps = _forward_steps(models, cross, steps, done, n, evidence, first, nominal)
     _rechain(models, cross, steps)
     return models, cross, steps, first.get("cands", []), first.get("tau", 1.0)
 
 
-def _forward_steps(models, cross, steps, done, n, evidence, first):
+def _forward_steps(models, cross, steps, done, n, evidence, first, nominal=None):
     """The forward steps (see :func:`_forward_selection`); ``first`` records the first
     step's candidates and tempering time."""
+    cache = {}
     for _ in range(MAX_STEPS):
         cands = _joint_candidates(models, done)
         if len(cross) == 0:
@@ -465,12 +533,17 @@ def _forward_steps(models, cross, steps, done, n, evidence, first):
             _under_cross(cands, models, cross, n)
         # the null correction only matters to candidates that could pass without it
         null = _null_gains(models, done, cross,
-                           {(c.cause, c.joint) for c in cands if _could_pass(c, n)})
+                           {(c.cause, c.joint) for c in cands if _could_pass(c, n)}, cache,
+                           nominal)
         for c in cands:
             c.dn -= null.get((c.cause, c.joint), 0.0)
         tau = _scored(cands, n)
         if "cands" not in first:
             first["cands"], first["tau"] = list(cands), tau
+        firsts = {(x.cause, x.joint): x for x in first["cands"]}
+        for c in cands:
+            if (c.cause, c.joint) in firsts:
+                firsts[c.cause, c.joint].last = c.score
         chosen = _choose(cands, evidence, models, cross)
         if chosen is None:
             break
@@ -658,6 +731,13 @@ def _choose(cands, evidence, models, cross):
             evidence.append(f"{c.cause} on {where} improves BIC by {-c.score:.1f} but "
                             f"{c.fit.reject}: rejected")
             continue
+        if c.confounded:
+            said = f"{c.cause} on {where} improves BIC by "
+            if not any(e.startswith(said) and e.endswith("not told apart, not named")
+                       for e in evidence):     # once, not at every step
+                evidence.append(f"{said}{-c.score:.1f} but {c.confounded}: not told apart, "
+                                "not named")
+            continue
         if c.fit.bound:
             evidence.append(f"{c.cause} on {where} improves BIC by {-c.score:.1f} but its fit "
                             f"ends at a search bound ({c.fit.bound}): rejected")
@@ -796,8 +876,11 @@ def _reference(design, logs):
     joints = _joint_data(design, logs)
     n = len(joints[0].t)
     evidence = []
-    null_residuals = _null_residuals(joints)
-    models, cross, steps, first, tau = _forward_selection(joints, evidence)
+    # the nominal model's own replay: the null of the first step, and the quantization's
+    # share of the sample-difference variance (see _white_share)
+    nominal = _nominal_replay(joints)
+    null_residuals = [select.JointModel(d).residual for d in nominal]
+    models, cross, steps, first, tau = _forward_selection(joints, evidence, nominal)
     var_steps, var_tried = _variance_step(models, cross, evidence, null_residuals)
     steps += var_steps
     verdict, tau_end = _adequacy(models, cross)
@@ -805,6 +888,7 @@ def _reference(design, logs):
     evidence = [f"{label} nominal: {t.description}" for label, ts in tests.items()
                 for t in _failed(ts)] + evidence
     bad = [(j + 1, why) for j, (ok, why) in enumerate(verdict) if not ok]
+    chosen = {(s["candidate"].cause, s["candidate"].joint) for s in steps}
     steps = _demote(steps, {j for j, _ in bad}, evidence)
     # the extended model keeps only the named causes; the partial one shows what remains
     partial = list(models)
@@ -822,7 +906,7 @@ def _reference(design, logs):
         evidence.append(f"no candidate improves BIC by more than {select.EVIDENCE:g}; the "
                         "residual is what ideal quantization predicts")
     if not causes:
-        evidence += _near_misses(design, first, n, tau)
+        evidence += _near_misses(design, first, n, tau, chosen)
     evidence.append(f"criterion: BIC of the Gaussian likelihood with the residual scale "
                     f"fitted, tempered by the residual's autocorrelation time (tau = "
                     f"{tau:.1f} samples at the first step, N = {n}); a candidate must gain "
@@ -842,10 +926,11 @@ def _reference(design, logs):
     plots = {"t": joints[0].t, "deltas": design.resolutions,
              "nominal": {f"q{d.index + 1}": select.JointModel(d).residual for d in joints}}
     tests_after, extension, fitted = {}, {}, None
-    if bad:
-        plots["extended"] = {f"q{m.d.index + 1}": m.residual for m in partial if m.parts}
+    # the partial models of the inadequate joints, the named ones of the others
+    plots["extended"] = {f"q{m.d.index + 1}": m.residual
+                         for m in (partial if bad else []) + (models if steps else [])
+                         if m.parts}
     if steps:
-        plots["extended"] = {f"q{m.d.index + 1}": m.residual for m in models if m.parts}
         for m in models:
             if m.parts:
                 d = m.d
@@ -866,20 +951,35 @@ def _reference(design, logs):
     return diag
 
 
-def _near_misses(design, first, n, tau):
+def _near_misses(design, first, n, tau, chosen=()):
     """When nothing is named: the first step's candidates that improve BIC but fall short
     of the evidence threshold (and are not rejected by their own physics, a search bound or
     their size), said with their fit and gain, so that a user sees what the log hints at
-    but does not establish."""
+    but does not establish; and those that passed at the first step but were never chosen
+    (``chosen``: the (cause, joint) of every step, partial explanations included)."""
     out = []
     for c in first:
-        if not -select.EVIDENCE <= c.score < 0:
-            continue
-        if getattr(c.fit, "reject", "") or c.fit.bound or c.size < select.MIN_EFFECT_COUNTS:
+        if getattr(c.fit, "reject", "") or c.fit.bound or c.size < select.MIN_EFFECT_COUNTS \
+                or c.confounded:
             continue
         jt = design.joints[(c.joint or 1) - 1]
         where = f"joint {c.joint}" if c.joint else "all joints"
         what = _describe(c.cause, _final_parameters(c), jt.unit, jt.resolution)
+        if c.score < -select.EVIDENCE and c.last is not None:
+            if (c.cause, c.joint) in chosen:
+                continue        # a partial explanation, said as such
+            if c.last < -select.EVIDENCE:
+                why = (f"and by {-c.last:.1f} at the last step, but the selection stops at "
+                       f"{MAX_STEPS} steps")
+            else:
+                why = (f"but by only {-c.last:.1f} once the other joints' partial "
+                       "explanations are in the model (the tempering follows each step's best "
+                       "candidate)")
+            out.append(f"{c.cause} on {where} ({what}) improves BIC by {-c.score:.1f} at the "
+                       f"first step {why}; not named")
+            continue
+        if not -select.EVIDENCE <= c.score < 0:
+            continue
         out.append(f"{c.cause} on {where} ({what}) improves BIC by {-c.score:.1f}, short of the "
                    f"{select.EVIDENCE:g} the criterion asks: the residual stays correlated "
                    f"over {tau:.0f} samples, so the {n} samples hold about {n / tau:.0f} "
