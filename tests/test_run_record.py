@@ -96,3 +96,28 @@ def test_library_writers_record_their_run_and_the_command_owns_a_nested_one(tmp_
     rec = _record(outer)
     assert rec["command"] == "tics synthesize" and rec["complete"]
     assert "synthesis.json" in rec["files"]
+
+
+def test_diagnose_logs_records_its_run(tmp_path, monkeypatch):
+    # The wiring only: the outputs (FMU builds, report) replaced by one file, so that the
+    # test does not pay for them; what they are is tested in test_diagnose_outputs.py.
+    import toolbox
+    from toolbox.diagnose import report
+    from toolbox.diagnose.generate import write_log
+    from toolbox.io import write_json
+
+    def outputs(diag, out):
+        data = {"log": str(diag.log), "design": diag.design.name, "cause": diag.cause,
+                "joint": diag.joint, "parameters": diag.parameters, "evidence": [],
+                "gain": diag.gain}
+        write_json(out / "diagnosis.json", data)
+        return data
+
+    monkeypatch.setattr(report, "write_outputs", outputs)
+    log = tmp_path / "backlash.csv"
+    write_log(log, "backlash", seed=3, design="prr_example", duration=2.0)
+    out = tmp_path / "diag"
+    d = toolbox.diagnose_logs(log, "prr_example", out=out)
+    assert _record(out) == {"command": "toolbox.diagnose_logs", "complete": True,
+                            "files": ["diagnosis.json"]}
+    assert d.cause == "backlash"

@@ -87,8 +87,11 @@ def diagnose_logs(log, design, out=None):
     diag = diagnose(log, design)
     if out is not None:
         from toolbox.diagnose.report import write_outputs
+        from toolbox.io import run_record
 
-        data = write_outputs(diag, Path(out))
+        # the outputs belong together: recorded as one run (docs/reliability.md)
+        with run_record(out, "toolbox.diagnose_logs"):
+            data = write_outputs(diag, Path(out))
     else:
         data = {"log": str(diag.log), "design": diag.design.name, "cause": diag.cause,
                 "joint": diag.joint, "parameters": diag.parameters,
