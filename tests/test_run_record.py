@@ -84,7 +84,7 @@ def test_library_writers_record_their_run_and_the_command_owns_a_nested_one(tmp_
     run = toolbox.synthesize_filter("phantom_premium", out=out, bandwidth_hz=20.0,
                                     max_delay_s=0.02, max_order=1, mc_samples=0, front=False)
     rec = _record(out)
-    assert rec["command"] == "toolbox.synthesize_filter" and rec["complete"]
+    assert rec["command"] == "toolbox.synthesize_filter()" and rec["complete"]
     assert "synthesis.json" in rec["files"] and run.summary["design_toml"]
     assert (out / rec["files"][0]).is_file()
     outer = tmp_path / "cli"
@@ -118,6 +118,6 @@ def test_diagnose_logs_records_its_run(tmp_path, monkeypatch):
     write_log(log, "backlash", seed=3, design="prr_example", duration=2.0)
     out = tmp_path / "diag"
     d = toolbox.diagnose_logs(log, "prr_example", out=out)
-    assert _record(out) == {"command": "toolbox.diagnose_logs", "complete": True,
+    assert _record(out) == {"command": "toolbox.diagnose_logs()", "complete": True,
                             "files": ["diagnosis.json"]}
     assert d.cause == "backlash"

@@ -90,7 +90,7 @@ def diagnose_logs(log, design, out=None):
         from toolbox.io import run_record
 
         # the outputs belong together: recorded as one run (docs/reliability.md)
-        with run_record(out, "toolbox.diagnose_logs"):
+        with run_record(out, "toolbox.diagnose_logs()"):
             data = write_outputs(diag, Path(out))
     else:
         data = {"log": str(diag.log), "design": diag.design.name, "cause": diag.cause,

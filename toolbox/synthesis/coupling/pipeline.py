@@ -108,7 +108,7 @@ def synthesize_coupling(design, *, out=None, front=True, **options):
         sweep = _timed(timings, "tradeoff", _sweep, loop, sol, front)
     out = Path(out) if out is not None else None
     # the outputs belong together: recorded as one run (docs/reliability.md)
-    with io.run_record(out, "toolbox.synthesize_coupling"):
+    with io.run_record(out, "toolbox.synthesize_coupling()"):
         return _outputs(design, o, spec, sol, sweep, timings, out)
 
 

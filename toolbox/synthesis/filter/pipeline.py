@@ -88,7 +88,7 @@ def synthesize_filter(design, *, out=None, **options):
     spec, result, front = solve(design, o)
     out = Path(out) if out is not None else None
     # the outputs belong together: recorded as one run (docs/reliability.md)
-    with io.run_record(out, "toolbox.synthesize_filter"):
+    with io.run_record(out, "toolbox.synthesize_filter()"):
         return _outputs(design, o, spec, result, front, out)
 
 
