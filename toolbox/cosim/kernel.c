@@ -19,13 +19,31 @@
  *
  * An FMU that ends the simulation (fmi2Discard, fmi3Discard or terminateSimulation) ends the
  * run: tics_run returns 2 with the reason in err and the last completed point in *done.
+ *
+ * Two threads (plan threads = 2): within a step every FMU's set-inputs / doStep /
+ * get-outputs reads only the held inputs U and writes only its own Y slots, so the FMUs
+ * are independent there and are split over two "lanes", the calling thread's and a worker
+ * thread's.  The first calib_steps steps run on the calling thread alone, timing each
+ * FMU; then a longest-processing-time split balances the two lanes.  Everything else
+ * (sources, the exchange, the ordering's visits, the traces) stays on the calling thread
+ * between the steps, so the calls each FMU sees, and their order, are those of one
+ * thread, and the traces are the same bits.  Each lane stops at its first failure; of
+ * the two, the one that comes first in the one-thread order is reported (its key), so
+ * the error text and the last completed point are those of one thread too.  The threads
+ * meet twice per step through two counters (C11 atomics): the waiting side spins with a
+ * pause instruction for at most spin_ns, then sleeps on a condition variable, so that a
+ * loaded machine, where the other thread may not be running, does not burn a core.
+ * See docs/cosim.md, "Speed".
  */
 #include <dlfcn.h>
+#include <pthread.h>
 #include <stdarg.h>
+#include <stdatomic.h>
 #include <stdbool.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #include "fmi2FunctionTypes.h"
 #include "fmi3FunctionTypes.h"
@@ -92,6 +110,13 @@ typedef struct {
     const int *visit_index;
     const int *visit_conn_off;     /* n_visit + 1 offsets into visit_conn */
     const int *visit_conn;         /* connections copied after the visit (Gauss-Seidel) */
+    int threads;                   /* 1 or 2: lanes for the FMUs' work within a step */
+    long calib_steps;              /* steps timed on one thread before the split */
+    long spin_ns;                  /* longest spin of a waiting thread before it sleeps */
+    const int *force_lane;         /* NULL: the timed split; else the lane of each FMU */
+    int *lane_out;                 /* written: the lane of each FMU (n_fmu) */
+    double *cost_out;              /* written: seconds per step of each FMU, timed */
+    int *threads_out;              /* written: the threads the run used */
 } tics_plan;
 
 typedef struct {
@@ -133,7 +158,7 @@ typedef struct {
     bool *b;                       /* fmi3Boolean */
 } io_buf;
 
-/* last error logged by any FMU (the kernel runs one diagram per call, in one thread) */
+/* last error logged by one FMU (each FMU has its own: the two threads never share one) */
 typedef struct {
     char message[512];
 } log_env;
@@ -341,11 +366,17 @@ static void fmu_close(fmu_t *f)
         int s_ = (call);                                                                \
         if (s_ > fmi2Warning) {                                                         \
             fmu[i].failed = s_ == fmi2Fatal ? 2 : s_ == fmi2Error;                     \
-            rc = fail(err, errlen, "%s: %s returned status %d at t = %.17g s%s%s",      \
-                      p->name[i], what, s_, t, env.message[0] ? ": " : "", env.message); \
+            rc = fmu_failed(p, i, what, s_, t, env[i].message, err, errlen);           \
             goto done;                                                                  \
         }                                                                               \
     } while (0)
+
+static int fmu_failed(const tics_plan *p, int i, const char *what, int status, double t,
+                      const char *msg, char *err, int errlen)
+{
+    return fail(err, errlen, "%s: %s returned status %d at t = %.17g s%s%s", p->name[i], what,
+                status, t, msg[0] ? ": " : "", msg);
+}
 
 /* ---------------------------------------------------------------- block actions */
 static int push_fmu(const tics_plan *p, int i, fmu_t *f, const double *U, io_buf *buf,
@@ -596,19 +627,285 @@ static void stop_reason(const tics_plan *p, int i, fmu_t *f, double t, const cha
              t, msg[0] ? msg : what, terminated ? " (fmi2Terminated)" : "");
 }
 
+/* ---------------------------------------------------------------- lanes: one step's FMU work */
+
+/* A failure's place in the one-thread order of a step: every FMU's set-inputs and doStep
+ * (by index), the model-spec blocks' state updates, every FMU's get-outputs, the model-spec
+ * blocks' outputs.  Of two lanes' failures the smaller key is the one a single thread
+ * meets first. */
+enum { PH_FMU_STEP, PH_SPEC_STEP, PH_FMU_READ, PH_SPEC_READ };
+#define KEY_NONE (-1L)
+
+typedef struct {
+    int n;                         /* FMUs of this lane, in index order */
+    int *idx;
+    int blocks;                    /* 1: also the state-space and model-spec blocks */
+    double *vals;                  /* scratch of one FMI call (max_io) */
+    io_buf buf;
+    long key;                      /* first failure of the last step, KEY_NONE */
+    int rc;                        /* its return code: 1 error, 2 the FMU ended the run */
+    int stop;                      /* lowest FMU index asking to end the run, -1 */
+    char err[1024];
+} lane_t;
+
+/* what the lanes share: the plan, the instances and the signal arrays */
+typedef struct {
+    const tics_plan *p;
+    fmu_t *fmu;
+    spec_t *spec;
+    log_env *env;
+    double *Y, *U, *ssx, *held, *scratch;
+    const int *ss_x_off;
+    long k;                        /* the step the worker runs (set before go is posted) */
+    double *cost;                  /* NULL, or seconds accumulated per FMU (calibration) */
+    double cost_blocks;
+    lane_t lane[2];
+    /* the meeting of the two threads */
+    atomic_int go, ack, quit, sleepers;
+    pthread_mutex_t mutex;
+    pthread_cond_t cond;
+} run_t;
+
+static double now_s(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static long lane_key(const run_t *r, int phase, int index)
+{
+    return (long)phase * (r->p->n_fmu + r->p->n_fn + 1) + index;
+}
+
+static void lane_fmu_failed(run_t *r, lane_t *L, int phase, int i, const char *what, int s,
+                            double t)
+{
+    r->fmu[i].failed = s == fmi2Fatal ? 2 : s == fmi2Error;
+    L->rc = fmu_failed(r->p, i, what, s, t, r->env[i].message, L->err, sizeof L->err);
+    L->key = lane_key(r, phase, i);
+}
+
+static void lane_spec_failed(run_t *r, lane_t *L, int phase, int b, const char *what, double t)
+{
+    L->rc = fail(L->err, sizeof L->err, "%s: evaluation of %s failed at t = %.17g s",
+                 r->p->fn_name[b], what, t);
+    L->key = lane_key(r, phase, b);
+}
+
+/* step k of one lane's FMUs (and blocks), in the one-thread order; stops at the first
+ * failure, which it leaves in L */
+static void lane_step(run_t *r, lane_t *L, long k)
+{
+    const tics_plan *p = r->p;
+    double t = p->times[k], h = p->steps[k], t_start = 0.0;
+    int terminate = 0;
+    L->key = KEY_NONE;
+    L->stop = -1;
+    for (int j = 0; j < L->n; j++) {
+        int i = L->idx[j];
+        if (r->cost)
+            t_start = now_s();
+        int s = push_fmu(p, i, &r->fmu[i], r->U, &L->buf, L->vals);
+        if (s > fmi2Warning) {
+            lane_fmu_failed(r, L, PH_FMU_STEP, i, "setting inputs", s, t);
+            return;
+        }
+        s = fmu_step(&r->fmu[i], t, h, &terminate);
+        if (s == fmi2Discard) {
+            stop_reason(p, i, &r->fmu[i], t, r->env[i].message, 1, L->err, sizeof L->err);
+            L->rc = 2;
+            L->key = lane_key(r, PH_FMU_STEP, i);
+            return;
+        }
+        if (s > fmi2Warning) {
+            lane_fmu_failed(r, L, PH_FMU_STEP, i, "doStep", s, t);
+            return;
+        }
+        if (terminate && L->stop < 0)
+            L->stop = i;
+        if (r->cost)
+            r->cost[i] += now_s() - t_start;
+    }
+    if (L->blocks) {
+        if (r->cost)
+            t_start = now_s();
+        for (int b = 0; b < p->n_ss; b++)
+            ss_step(p, b, r->U, r->ssx + r->ss_x_off[b], r->held + p->ss_io_off[b], r->scratch);
+        for (int b = 0; b < p->n_fn; b++)
+            if (spec_step(p, b, &r->spec[b], r->U)) {
+                lane_spec_failed(r, L, PH_SPEC_STEP, b, "the state update", t);
+                return;
+            }
+        if (r->cost)
+            r->cost_blocks += now_s() - t_start;
+    }
+    t = p->times[k + 1];
+    for (int j = 0; j < L->n; j++) {
+        int i = L->idx[j];
+        if (r->cost)
+            t_start = now_s();
+        int s = read_fmu(p, i, &r->fmu[i], r->Y, &L->buf, L->vals);
+        if (s > fmi2Warning) {
+            lane_fmu_failed(r, L, PH_FMU_READ, i, "getting outputs", s, t);
+            return;
+        }
+        if (r->cost)
+            r->cost[i] += now_s() - t_start;
+    }
+    if (L->blocks) {
+        if (r->cost)
+            t_start = now_s();
+        for (int b = 0; b < p->n_ss; b++)
+            ss_read(p, b, r->Y, r->held + p->ss_io_off[b]);
+        for (int b = 0; b < p->n_fn; b++)
+            if (spec_read(p, b, &r->spec[b], r->U, r->Y)) {
+                lane_spec_failed(r, L, PH_SPEC_READ, b, "the outputs", t);
+                return;
+            }
+        if (r->cost)
+            r->cost_blocks += now_s() - t_start;
+    }
+}
+
+/* ---------------------------------------------------------------- the two threads' meeting */
+static inline void cpu_pause(void)
+{
+#if defined(__x86_64__) || defined(__i386__)
+    __builtin_ia32_pause();
+#elif defined(__aarch64__)
+    __asm__ __volatile__("yield");
+#endif
+}
+
+/* wait until *word differs from old: spin (pausing) for at most spin_ns, then sleep */
+static int wait_change(run_t *r, atomic_int *word, int old)
+{
+    int v = atomic_load_explicit(word, memory_order_acquire);
+    if (v != old)
+        return v;
+    double until = now_s() + 1e-9 * (double)r->p->spin_ns;
+    for (unsigned n = 1; r->p->spin_ns > 0; n++) {
+        cpu_pause();
+        v = atomic_load_explicit(word, memory_order_acquire);
+        if (v != old)
+            return v;
+        if (n % 64 == 0 && now_s() > until)
+            break;
+    }
+    /* a poster stores the word, then reads sleepers (both sequentially consistent): it
+     * either sees this sleeper and wakes it under the mutex, or the word is seen here */
+    pthread_mutex_lock(&r->mutex);
+    atomic_fetch_add(&r->sleepers, 1);
+    while ((v = atomic_load(word)) == old)
+        pthread_cond_wait(&r->cond, &r->mutex);
+    atomic_fetch_sub(&r->sleepers, 1);
+    pthread_mutex_unlock(&r->mutex);
+    return v;
+}
+
+static void post(run_t *r, atomic_int *word, int v)
+{
+    atomic_store(word, v);
+    if (atomic_load(&r->sleepers) > 0) {
+        pthread_mutex_lock(&r->mutex);
+        pthread_cond_broadcast(&r->cond);
+        pthread_mutex_unlock(&r->mutex);
+    }
+}
+
+/* the worker: lane 1, once per posted step, until quit */
+static void *worker(void *arg)
+{
+    run_t *r = arg;
+    int seen = 0;
+    for (;;) {
+        seen = wait_change(r, &r->go, seen);
+        if (atomic_load(&r->quit))
+            return NULL;
+        lane_step(r, &r->lane[1], r->k);
+        post(r, &r->ack, seen);
+    }
+}
+
+/* the longest-processing-time split of the FMUs by their timed cost (or the plan's):
+ * heaviest first, each to the lane with less work so far (ties: fewer FMUs); lane 0 (the
+ * calling thread) starts with the in-process blocks' cost */
+static void split_lanes(run_t *r)
+{
+    const tics_plan *p = r->p;
+    int n = p->n_fmu, *lane_of = p->lane_out;
+    double load[2] = {r->cost_blocks, 0.0};
+    int count[2] = {0, 0};
+    int *order = r->lane[1].idx;   /* scratch until the lanes are filled */
+    for (int i = 0; i < n; i++)
+        order[i] = i;
+    for (int a = 1; a < n; a++)    /* insertion sort by decreasing cost, stable */
+        for (int b = a; b > 0 && r->cost[order[b]] > r->cost[order[b - 1]]; b--) {
+            int tmp = order[b];
+            order[b] = order[b - 1];
+            order[b - 1] = tmp;
+        }
+    for (int a = 0; a < n; a++) {
+        int i = order[a];
+        int l = p->force_lane ? p->force_lane[i] != 0
+                : load[1] < load[0] || (load[1] == load[0] && count[1] < count[0]);
+        lane_of[i] = l;
+        load[l] += r->cost[i];
+        count[l]++;
+    }
+    for (int l = 0; l < 2; l++) {
+        r->lane[l].n = 0;
+        for (int i = 0; i < n; i++)
+            if (lane_of[i] == l)
+                r->lane[l].idx[r->lane[l].n++] = i;
+    }
+}
+
+/* step k of every FMU and block: on one thread, or on both lanes; the failure a single
+ * thread meets first (NULL: none), and the lowest FMU index asking to end the run */
+static lane_t *step_all(run_t *r, long k, int parallel, int *stop)
+{
+    lane_t *first = NULL;
+    if (!parallel) {
+        lane_step(r, &r->lane[0], k);
+        *stop = r->lane[0].stop;
+        return r->lane[0].key != KEY_NONE ? &r->lane[0] : NULL;
+    }
+    /* the worker has acknowledged every earlier step: ack holds the last one's number */
+    int before = atomic_load_explicit(&r->ack, memory_order_relaxed);
+    r->k = k;
+    post(r, &r->go, (int)(k % 0x3fffffff) + 1);
+    lane_step(r, &r->lane[0], k);
+    wait_change(r, &r->ack, before);
+    *stop = -1;
+    for (int l = 0; l < 2; l++) {
+        lane_t *L = &r->lane[l];
+        if (L->key != KEY_NONE && (!first || L->key < first->key))
+            first = L;
+        if (L->stop >= 0 && (*stop < 0 || L->stop < *stop))
+            *stop = L->stop;
+    }
+    return first;
+}
+
 /* ---------------------------------------------------------------- the run */
 int tics_run(const tics_plan *p, double *trace, long *done_steps, char *err, int errlen)
 {
-    int rc = 0, i = 0, stop = -1;
+    int rc = 0, i = 0, stop = -1, parallel = 0, started = 0;
     double t = p->times[0];
-    log_env env = {""};
-    fmi2CallbackFunctions cb = {logger2, calloc, free, NULL, &env};
+    pthread_t thread;
+    run_t *r = calloc(1, sizeof *r);
     fmu_t *fmu = calloc((size_t)p->n_fmu + 1, sizeof *fmu);
     spec_t *spec = calloc((size_t)p->n_fn + 1, sizeof *spec);
+    log_env *env = calloc((size_t)p->n_fmu + 1, sizeof *env);
+    fmi2CallbackFunctions *cb = calloc((size_t)p->n_fmu + 1, sizeof *cb);
     double *Y = calloc((size_t)p->n_y + 1, sizeof(double));
     double *U = calloc((size_t)p->n_u + 1, sizeof(double));
+    double *cost = calloc((size_t)p->n_fmu + 1, sizeof(double));
     int max_io = 1, max_x = 1, n_ss_x = 1, n_ss_ch = 1;
     *done_steps = 0;
+    *p->threads_out = 1;
     for (int k = 0; k < p->n_fmu; k++)
         for (int type = 0; type < N_TYPES; type++) {
             int sizes[2] = {p->in_off[type][k + 1] - p->in_off[type][k],
@@ -618,25 +915,41 @@ int tics_run(const tics_plan *p, double *trace, long *done_steps, char *err, int
                     max_io = sizes[j];
         }
     int *ss_x_off = calloc((size_t)p->n_ss + 1, sizeof(int));
-    for (int b = 0; b < p->n_ss; b++) {
+    for (int b = 0; b < p->n_ss && ss_x_off; b++) {
         int nch = p->ss_io_off[b + 1] - p->ss_io_off[b];
         ss_x_off[b + 1] = ss_x_off[b] + p->ss_nx[b] * nch;
         if (p->ss_nx[b] > max_x)
             max_x = p->ss_nx[b];
     }
-    if (p->n_ss > 0) {
+    if (p->n_ss > 0 && ss_x_off) {
         n_ss_x = ss_x_off[p->n_ss] + 1;
         n_ss_ch = p->ss_io_off[p->n_ss] + 1;
     }
-    double *vals = calloc((size_t)max_io, sizeof(double));
-    io_buf buf = {calloc((size_t)max_io, sizeof(int)), calloc((size_t)max_io, sizeof(bool))};
+    double *vals = calloc(2 * (size_t)max_io, sizeof(double));
+    int *lane_idx = calloc(2 * (size_t)p->n_fmu + 2, sizeof(int));
+    io_buf buf = {calloc(2 * (size_t)max_io, sizeof(int)), calloc(2 * (size_t)max_io,
+                                                                 sizeof(bool))};
     double *ssx = calloc((size_t)n_ss_x, sizeof(double));
     double *held = calloc((size_t)n_ss_ch, sizeof(double));
     double *scratch = calloc((size_t)max_x, sizeof(double));
-    if (!fmu || !spec || !Y || !U || !ss_x_off || !vals || !buf.i || !buf.b ||
-        !ssx || !held || !scratch) {
+    if (!r || !fmu || !spec || !env || !cb || !Y || !U || !cost || !ss_x_off || !vals ||
+        !lane_idx || !buf.i || !buf.b || !ssx || !held || !scratch) {
         rc = fail(err, errlen, "out of memory");
         goto done;
+    }
+    *r = (run_t){.p = p, .fmu = fmu, .spec = spec, .env = env, .Y = Y, .U = U, .ssx = ssx,
+                 .held = held, .scratch = scratch, .ss_x_off = ss_x_off};
+    /* lane 0 starts with every FMU and the blocks: the one-thread kernel */
+    for (int l = 0; l < 2; l++)
+        r->lane[l] = (lane_t){.idx = lane_idx + (size_t)l * ((size_t)p->n_fmu + 1),
+                              .vals = vals + (size_t)l * max_io,
+                              .buf = {buf.i + (size_t)l * max_io, buf.b + (size_t)l * max_io},
+                              .blocks = l == 0, .stop = -1, .key = KEY_NONE};
+    r->lane[0].n = p->n_fmu;
+    for (int k = 0; k < p->n_fmu; k++) {
+        r->lane[0].idx[k] = k;
+        p->lane_out[k] = 0;
+        cb[k] = (fmi2CallbackFunctions){logger2, calloc, free, NULL, &env[k]};
     }
     memcpy(U, p->u_start, (size_t)p->n_u * sizeof(double));
     for (int b = 0; b < p->n_fn; b++) {
@@ -648,7 +961,7 @@ int tics_run(const tics_plan *p, double *trace, long *done_steps, char *err, int
 
     /* instantiate, set up, parameters */
     for (i = 0; i < p->n_fmu; i++) {
-        if (open_fmu(p, i, &fmu[i], &cb, &env, err, errlen)) {
+        if (open_fmu(p, i, &fmu[i], &cb[i], &env[i], err, errlen)) {
             rc = 1;
             goto done;
         }
@@ -688,35 +1001,37 @@ int tics_run(const tics_plan *p, double *trace, long *done_steps, char *err, int
         Y[p->src_slot[j]] = p->src_val[j];
     if (p->resolve)
         copy_all(p, Y, U);
+
+    /* the worker thread, started before the loop (nothing is allocated inside it); it
+     * sleeps until the first parallel step */
+    if (p->threads == 2 && p->n_fmu >= 2) {
+        pthread_mutex_init(&r->mutex, NULL);
+        pthread_cond_init(&r->cond, NULL);
+        started = pthread_create(&thread, NULL, worker, r) == 0 ? 1 : -1;
+        if (started < 0) {
+            pthread_mutex_destroy(&r->mutex);
+            pthread_cond_destroy(&r->cond);
+        }
+        r->cost = started > 0 ? cost : NULL;
+    }
     for (long k = -1; k < p->n_steps; k++) {
         if (k >= 0) {
             /* the fixed-step loop: step k from times[k] */
-            int terminate = 0;
-            t = p->times[k];
-            double h = p->steps[k];
-            for (i = 0; i < p->n_fmu; i++) {
-                CHECK(push_fmu(p, i, &fmu[i], U, &buf, vals), "setting inputs");
-                int s = fmu_step(&fmu[i], t, h, &terminate);
-                if (s == fmi2Discard) {
-                    stop_reason(p, i, &fmu[i], t, env.message, 1, err, errlen);
-                    rc = 2;
-                    goto done;
-                }
-                CHECK(s, "doStep");
-                if (terminate && stop < 0)
-                    stop = i;
+            lane_t *failed = step_all(r, k, parallel, &stop);
+            if (failed) {
+                snprintf(err, (size_t)errlen, "%s", failed->err);
+                rc = failed->rc;
+                goto done;
             }
-            for (int b = 0; b < p->n_ss; b++)
-                ss_step(p, b, U, ssx + ss_x_off[b], held + p->ss_io_off[b], scratch);
-            for (int b = 0; b < p->n_fn; b++)
-                CHECK_SPEC(spec_step(p, b, &spec[b], U), "the state update");
+            if (r->cost && k + 1 >= p->calib_steps) {
+                for (int j = 0; j < p->n_fmu; j++)
+                    p->cost_out[j] = cost[j] / (double)(k + 1);
+                split_lanes(r);
+                r->cost = NULL;
+                parallel = 1;
+                *p->threads_out = 2;
+            }
             t = p->times[k + 1];
-            for (i = 0; i < p->n_fmu; i++)
-                CHECK(read_fmu(p, i, &fmu[i], Y, &buf, vals), "getting outputs");
-            for (int b = 0; b < p->n_ss; b++)
-                ss_read(p, b, Y, held + p->ss_io_off[b]);
-            for (int b = 0; b < p->n_fn; b++)
-                CHECK_SPEC(spec_read(p, b, &spec[b], U, Y), "the outputs");
             const double *src = p->src_val + (size_t)(k + 1) * (size_t)p->n_src;
             for (int j = 0; j < p->n_src; j++)
                 Y[p->src_slot[j]] = src[j];
@@ -738,25 +1053,37 @@ int tics_run(const tics_plan *p, double *trace, long *done_steps, char *err, int
         record(p, Y, U, trace + (size_t)(k + 1) * (size_t)p->n_trace);
         *done_steps = k + 1;
         if (stop >= 0) {
-            stop_reason(p, stop, &fmu[stop], t, env.message, 0, err, errlen);
+            stop_reason(p, stop, &fmu[stop], t, env[stop].message, 0, err, errlen);
             rc = 2;
             goto done;
         }
     }
 
 done:
+    if (started > 0) {
+        atomic_store(&r->quit, 1);
+        post(r, &r->go, -1);
+        pthread_join(thread, NULL);
+        pthread_mutex_destroy(&r->mutex);
+        pthread_cond_destroy(&r->cond);
+    }
     if (fmu)
         for (int j = 0; j < p->n_fmu; j++)
             fmu_close(&fmu[j]);
     if (spec)
         for (int b = 0; b < p->n_fn; b++)
             close_spec(&spec[b]);
+    free(r);
     free(fmu);
     free(spec);
+    free(env);
+    free(cb);
     free(Y);
     free(U);
+    free(cost);
     free(ss_x_off);
     free(vals);
+    free(lane_idx);
     free(buf.i);
     free(buf.b);
     free(ssx);

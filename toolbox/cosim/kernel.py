@@ -47,6 +47,16 @@ CFLAGS = ("-O2", "-shared", "-fPIC", "-std=c99", "-D_POSIX_C_SOURCE=200809L",
           "-ffp-contract=off", "-Wall",
           "-Wextra", "-Wno-unused-parameter")
 
+#: the kernel alone: C11 atomics and POSIX threads for its second thread
+KERNEL_FLAGS = ("-std=c11", "-pthread")
+#: steps timed on one thread before the FMUs are split over two (kernel.c ``calib_steps``)
+CALIBRATION_STEPS = 64
+#: how long a waiting thread spins before it sleeps [ns] (kernel.c ``spin_ns``;
+#: docs/cosim.md, "Speed")
+SPIN_NS = 50_000
+#: threads=None: see :func:`simulate` and docs/cosim.md, "Speed" for why
+DEFAULT_THREADS = 2
+
 _P = ctypes.POINTER
 _c_int_p, _c_uint_p, _c_double_p = _P(ctypes.c_int), _P(ctypes.c_uint), _P(ctypes.c_double)
 _c_str_p = _P(ctypes.c_char_p)
@@ -83,6 +93,9 @@ class _Plan(ctypes.Structure):
         ("fn_in_slot", _c_int_p), ("fn_out_off", _c_int_p), ("fn_out_slot", _c_int_p),
         ("resolve", ctypes.c_int), ("n_visit", ctypes.c_int), ("visit_kind", _c_int_p),
         ("visit_index", _c_int_p), ("visit_conn_off", _c_int_p), ("visit_conn", _c_int_p),
+        ("threads", ctypes.c_int), ("calib_steps", ctypes.c_long), ("spin_ns", ctypes.c_long),
+        ("force_lane", _c_int_p), ("lane_out", _c_int_p), ("cost_out", _c_double_p),
+        ("threads_out", _c_int_p),
     ]
 
 
@@ -97,12 +110,14 @@ def _compiler():
     return cc
 
 
-def _compile(path, sources, libs, what):
-    """Compile ``sources`` into the shared object ``path`` (atomically) with ``CFLAGS``."""
+def _compile(path, sources, libs, what, flags=()):
+    """Compile ``sources`` into the shared object ``path`` (atomically) with ``CFLAGS``
+    and then ``flags``."""
     cc = _compiler()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
-        proc = subprocess.run([cc, *CFLAGS, f"-I{fmi_headers()}", *map(str, sources), "-o",
+        proc = subprocess.run([cc, *CFLAGS, *flags, f"-I{fmi_headers()}", *map(str, sources),
+                               "-o",
                                str(tmp), *libs], capture_output=True, text=True, check=False)
         if proc.returncode != 0:
             msg = " | ".join(line for line in proc.stderr.splitlines() if line.strip())[:1500]
@@ -112,10 +127,10 @@ def _compile(path, sources, libs, what):
 def library_path():
     """Path of the compiled kernel for the current source (compiled if missing)."""
     text = SOURCE.read_bytes()
-    digest = hashlib.sha256(text + " ".join(CFLAGS).encode()).hexdigest()[:16]
+    digest = hashlib.sha256(text + " ".join(CFLAGS + KERNEL_FLAGS).encode()).hexdigest()[:16]
     path = cache_dir("cosim") / f"tics_kernel-{digest}.so"
     if not path.is_file():
-        _compile(path, [SOURCE], ["-ldl"], "the co-simulation kernel")
+        _compile(path, [SOURCE], ["-ldl"], "the co-simulation kernel", KERNEL_FLAGS)
     return path
 
 
@@ -392,6 +407,22 @@ class _Compiled:
                          visit_conn=conn)
         self.counts["n_visit"] = len(names)
 
+    def threads(self, n_threads, lanes):
+        """The threading fields: threads, calibration, spin, the forced split (or none)
+        and the buffers the kernel writes (the split, the costs, the threads used)."""
+        n_fmu = self.counts["n_fmu"]
+        self.lane_out = (ctypes.c_int * max(1, n_fmu))()
+        self.cost_out = (ctypes.c_double * max(1, n_fmu))()
+        self.threads_out = (ctypes.c_int * 1)()
+        plan = self.plan
+        plan.threads, plan.calib_steps, plan.spin_ns = n_threads, CALIBRATION_STEPS, SPIN_NS
+        plan.lane_out = ctypes.cast(self.lane_out, _c_int_p)
+        plan.cost_out = ctypes.cast(self.cost_out, _c_double_p)
+        plan.threads_out = ctypes.cast(self.threads_out, _c_int_p)
+        if lanes is not None:
+            self.force_lane = _ints(lanes)
+            plan.force_lane = ctypes.cast(self.force_lane, _c_int_p)
+
     def _pack(self):
         """The ctypes plan pointing at buffers kept alive in ``self.keep``."""
         plan = _Plan()
@@ -427,6 +458,37 @@ class _Compiled:
         return plan
 
 
+def check_threads(threads, n_fmu):
+    """The number of threads a run of ``n_fmu`` FMUs uses for ``threads``.
+
+    Parameters
+    ----------
+    threads : {None, 1, 2}
+        None: :data:`DEFAULT_THREADS`.
+    n_fmu : int
+        FMU blocks of the diagram.
+
+    Returns
+    -------
+    int
+        1 when the process may run on one CPU only (``os.sched_getaffinity``) or there are
+        fewer than two FMUs, else ``threads``.
+
+    Raises
+    ------
+    UserError
+        ``threads`` is not None, 1 or 2.
+    """
+    if threads is None:
+        threads = DEFAULT_THREADS
+    if isinstance(threads, bool) or threads not in (1, 2):
+        raise UserError(f"threads: expected 1 or 2 (or None for the default, "
+                        f"{DEFAULT_THREADS}), found {threads!r}")
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else \
+        (os.cpu_count() or 1)
+    return 1 if cpus < 2 or n_fmu < 2 else int(threads)
+
+
 class _Stopped:
     """What tics_run reported when an FMU ended the run."""
 
@@ -435,28 +497,53 @@ class _Stopped:
         self.block, self.reason = block, rest.split(": ", 1)[-1] if ": " in rest else rest
 
 
-def simulate(diagram, duration, t0=0.0, ordering=None, time_grid="nanoseconds"):
+def simulate(diagram, duration, t0=0.0, ordering=None, time_grid="nanoseconds", threads=None,
+             split=None):
     """Run a diagram in the compiled kernel.
 
     Parameters and result as :func:`toolbox.cosim.master_fmpy.simulate` (identical traces,
     the same ``info["stopped"]`` when an FMU ends the run); ``info["wall_s"]`` is the time
     of the C call alone and ``info["setup_s"]`` that of flattening and extracting the FMUs.
 
+    Parameters
+    ----------
+    threads : {None, 1, 2}
+        Threads stepping the FMUs within each step (see :func:`check_threads`): with 2,
+        after :data:`CALIBRATION_STEPS` steps timed on one thread, the FMUs are split over
+        the calling thread and a second one by their measured cost (longest first, each to
+        the less loaded thread). The traces, errors and last completed point are the same
+        bits with 1 or 2 (every FMU sees the same calls in the same order; docs/cosim.md,
+        "Speed"). None: :data:`DEFAULT_THREADS`.
+    split : dict, optional
+        FMU block name -> 0 (the calling thread) or 1 (the second thread), instead of the
+        timed split, for every FMU block; for checking that the split does not matter.
+
+    Returns
+    -------
+    Results
+        Also ``info["threads"]`` (the threads the run used) and, with 2,
+        ``info["split"]`` (the FMU names on each thread) and ``info["fmu_us_per_step"]``
+        (each FMU's timed cost per step over the calibration steps) [us].
+
     Raises
     ------
     UserError
         An FMU call failed (the first failure, with the FMU's logged message), a String
-        port is connected (the kernel carries Real, Integer and Boolean), or the kernel
-        cannot be built.
+        port is connected (the kernel carries Real, Integer and Boolean), ``threads`` or
+        ``split`` is not one of the values above, or the kernel cannot be built.
     """
     ordering = check_ordering(ordering or diagram.ordering)
     check_sampling_periods(diagram)
+    fmu_names = [name for name, b in diagram.blocks.items() if b.kind == "fmu"]
+    n_threads = check_threads(threads, len(fmu_names))
+    lanes = _check_split(split, fmu_names)
     times, steps, n = communication_grid(diagram.dt, duration, t0, time_grid)
     lib = _library()
     workdir = tempfile.mkdtemp(prefix="tics-kernel-")
     try:
         t_setup = time.perf_counter()
         compiled = _Compiled(diagram, times, steps, workdir, ordering)
+        compiled.threads(n_threads, lanes)
         trace = np.zeros((n + 1, max(1, len(diagram.traces))))
         err = ctypes.create_string_buffer(1024)
         done = ctypes.c_long(0)
@@ -471,7 +558,23 @@ def simulate(diagram, duration, t0=0.0, ordering=None, time_grid="nanoseconds"):
     if rc == 1:
         raise UserError(f"co-simulation of {diagram.name} failed: {message}")
     stopped = _Stopped(message) if rc == 2 else None
-    return _results(diagram, times, trace, done.value, stopped,
-                    {"master": "kernel", "steps": done.value, "dt": diagram.dt,
-                     "wall_s": wall, "setup_s": t_setup, "ordering": ordering,
-                     "time_grid": time_grid})
+    info = {"master": "kernel", "steps": done.value, "dt": diagram.dt, "wall_s": wall,
+            "setup_s": t_setup, "ordering": ordering, "time_grid": time_grid,
+            "threads": compiled.threads_out[0]}
+    if info["threads"] == 2:
+        info["split"] = [[name for name, lane in zip(fmu_names, compiled.lane_out)
+                          if lane == k] for k in (0, 1)]
+        info["fmu_us_per_step"] = {name: cost * 1e6 for name, cost in
+                                   zip(fmu_names, compiled.cost_out)}
+    return _results(diagram, times, trace, done.value, stopped, info)
+
+
+def _check_split(split, fmu_names):
+    """The lane of each FMU (in block order) for ``split`` (None: None)."""
+    if split is None:
+        return None
+    if not isinstance(split, dict) or sorted(split) != sorted(fmu_names) or \
+            any(v not in (0, 1) or isinstance(v, bool) for v in split.values()):
+        raise UserError(f"split: expected a dict of every FMU block {fmu_names} to 0 or 1, "
+                        f"found {split!r}")
+    return [split[name] for name in fmu_names]
