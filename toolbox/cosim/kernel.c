@@ -117,6 +117,7 @@ typedef struct {
     int *lane_out;                 /* written: the lane of each FMU (n_fmu) */
     double *cost_out;              /* written: seconds per step of each FMU, timed */
     int *threads_out;              /* written: the threads the run used */
+    long *two_thread_steps;        /* written: the steps run on two threads */
 } tics_plan;
 
 typedef struct {
@@ -659,7 +660,7 @@ typedef struct {
     long k;                        /* the step the worker runs (set before go is posted) */
     double *cost;                  /* NULL, or seconds accumulated per FMU (calibration) */
     double cost_blocks;
-    lane_t lane[2];
+    lane_t lane[3];                /* the calling thread's share, the worker's, all (solo) */
     /* the meeting of the two threads */
     atomic_int go, ack, quit, sleepers;
     pthread_mutex_t mutex;
@@ -868,9 +869,10 @@ static lane_t *step_all(run_t *r, long k, int parallel, int *stop)
 {
     lane_t *first = NULL;
     if (!parallel) {
-        lane_step(r, &r->lane[0], k);
-        *stop = r->lane[0].stop;
-        return r->lane[0].key != KEY_NONE ? &r->lane[0] : NULL;
+        lane_t *solo = &r->lane[2];
+        lane_step(r, solo, k);
+        *stop = solo->stop;
+        return solo->key != KEY_NONE ? solo : NULL;
     }
     /* the worker has acknowledged every earlier step: ack holds the last one's number */
     int before = atomic_load_explicit(&r->ack, memory_order_relaxed);
@@ -889,11 +891,66 @@ static lane_t *step_all(run_t *r, long k, int parallel, int *stop)
     return first;
 }
 
+/* One thread or two, window by window: on a loaded machine the second thread may wait
+ * for a core, and a step is then slower on two threads than on one.  Each window of
+ * ADAPT_WINDOW steps is timed and the next runs in the mode with the lower time per step
+ * (each mode's latest window).  The other mode is tried again after `every` windows, an
+ * interval that doubles (up to PROBE_MAX) each time the trial loses; a trial ends early,
+ * lost, once it has run TRIAL_MIN steps at TRIAL_MARGIN times the other mode's time per
+ * step or slower (a core taken by other work), so that a losing trial costs little.  The first window after the calibration runs on one
+ * thread, the second tries two.  The choice moves where the FMUs run, never what they
+ * compute. */
+enum { ADAPT_WINDOW = 512, PROBE_MIN = 16, PROBE_MAX = 1024, PROBE_CHECK = 16, TRIAL_MIN = 128 };
+#define TRIAL_MARGIN 1.5
+
+typedef struct {
+    int on;                        /* 0: the mode stays (a forced split: two threads) */
+    int mode;                      /* 0: one thread, 1: two */
+    int trial;                     /* 1: this window tries the mode */
+    int count, every;              /* windows since the last trial, trial interval */
+    long steps;                    /* steps of this window so far */
+    double per_step[2];            /* latest window's seconds per step, per mode */
+    double start;                  /* the window's start */
+} adapt_t;
+
+static void adapt_start(adapt_t *a, int on)
+{
+    /* two threads' time unknown (0): tried after the first window */
+    *a = (adapt_t){.on = on, .mode = !on, .every = PROBE_MIN, .start = now_s()};
+}
+
+/* after each step: at the end of a window (or of a lost trial), the next window's mode */
+static void adapt_step(adapt_t *a)
+{
+    if (!a->on || (++a->steps < ADAPT_WINDOW && !(a->trial && a->steps % PROBE_CHECK == 0)))
+        return;
+    double now = now_s(), spent = now - a->start;
+    if (a->steps < ADAPT_WINDOW &&
+        (a->steps < TRIAL_MIN || spent <= TRIAL_MARGIN * a->per_step[!a->mode] * a->steps))
+        return;                    /* a trial not (yet) clearly slower than the other mode */
+    a->per_step[a->mode] = spent / (double)a->steps;
+    a->start = now;
+    a->steps = 0;
+    int best = a->per_step[1] < a->per_step[0];
+    if (a->trial) {
+        a->every = best == a->mode ? PROBE_MIN : 2 * a->every > PROBE_MAX ? PROBE_MAX
+                                                                           : 2 * a->every;
+        a->trial = 0;
+        a->mode = best;
+        a->count = 0;
+    } else if (best != a->mode || ++a->count >= a->every) {
+        a->mode = !a->mode;
+        a->trial = 1;
+        a->count = 0;
+    }
+}
+
 /* ---------------------------------------------------------------- the run */
 int tics_run(const tics_plan *p, double *trace, long *done_steps, char *err, int errlen)
 {
-    int rc = 0, i = 0, stop = -1, parallel = 0, started = 0;
+    int rc = 0, i = 0, stop = -1, started = 0;
     double t = p->times[0];
+    adapt_t adapt = {.mode = 0};
     pthread_t thread;
     run_t *r = calloc(1, sizeof *r);
     fmu_t *fmu = calloc((size_t)p->n_fmu + 1, sizeof *fmu);
@@ -906,6 +963,7 @@ int tics_run(const tics_plan *p, double *trace, long *done_steps, char *err, int
     int max_io = 1, max_x = 1, n_ss_x = 1, n_ss_ch = 1;
     *done_steps = 0;
     *p->threads_out = 1;
+    *p->two_thread_steps = 0;
     for (int k = 0; k < p->n_fmu; k++)
         for (int type = 0; type < N_TYPES; type++) {
             int sizes[2] = {p->in_off[type][k + 1] - p->in_off[type][k],
@@ -926,7 +984,7 @@ int tics_run(const tics_plan *p, double *trace, long *done_steps, char *err, int
         n_ss_ch = p->ss_io_off[p->n_ss] + 1;
     }
     double *vals = calloc(2 * (size_t)max_io, sizeof(double));
-    int *lane_idx = calloc(2 * (size_t)p->n_fmu + 2, sizeof(int));
+    int *lane_idx = calloc(3 * (size_t)p->n_fmu + 3, sizeof(int));
     io_buf buf = {calloc(2 * (size_t)max_io, sizeof(int)), calloc(2 * (size_t)max_io,
                                                                  sizeof(bool))};
     double *ssx = calloc((size_t)n_ss_x, sizeof(double));
@@ -939,15 +997,17 @@ int tics_run(const tics_plan *p, double *trace, long *done_steps, char *err, int
     }
     *r = (run_t){.p = p, .fmu = fmu, .spec = spec, .env = env, .Y = Y, .U = U, .ssx = ssx,
                  .held = held, .scratch = scratch, .ss_x_off = ss_x_off};
-    /* lane 0 starts with every FMU and the blocks: the one-thread kernel */
-    for (int l = 0; l < 2; l++)
+    /* the solo lane (every FMU and the blocks: the one-thread kernel) shares the calling
+     * thread's scratch with lane 0; the worker has its own */
+    for (int l = 0; l < 3; l++) {
+        size_t scr = l == 1 ? (size_t)max_io : 0;
         r->lane[l] = (lane_t){.idx = lane_idx + (size_t)l * ((size_t)p->n_fmu + 1),
-                              .vals = vals + (size_t)l * max_io,
-                              .buf = {buf.i + (size_t)l * max_io, buf.b + (size_t)l * max_io},
-                              .blocks = l == 0, .stop = -1, .key = KEY_NONE};
-    r->lane[0].n = p->n_fmu;
+                              .vals = vals + scr, .buf = {buf.i + scr, buf.b + scr},
+                              .blocks = l != 1, .stop = -1, .key = KEY_NONE};
+    }
+    r->lane[2].n = p->n_fmu;
     for (int k = 0; k < p->n_fmu; k++) {
-        r->lane[0].idx[k] = k;
+        r->lane[2].idx[k] = k;
         p->lane_out[k] = 0;
         cb[k] = (fmi2CallbackFunctions){logger2, calloc, free, NULL, &env[k]};
     }
@@ -1017,19 +1077,23 @@ int tics_run(const tics_plan *p, double *trace, long *done_steps, char *err, int
     for (long k = -1; k < p->n_steps; k++) {
         if (k >= 0) {
             /* the fixed-step loop: step k from times[k] */
-            lane_t *failed = step_all(r, k, parallel, &stop);
+            lane_t *failed = step_all(r, k, adapt.mode, &stop);
             if (failed) {
                 snprintf(err, (size_t)errlen, "%s", failed->err);
                 rc = failed->rc;
                 goto done;
             }
+            *p->two_thread_steps += adapt.mode;
             if (r->cost && k + 1 >= p->calib_steps) {
+                /* the calibration is over: split, then one thread or two by the times */
                 for (int j = 0; j < p->n_fmu; j++)
                     p->cost_out[j] = cost[j] / (double)(k + 1);
                 split_lanes(r);
                 r->cost = NULL;
-                parallel = 1;
                 *p->threads_out = 2;
+                adapt_start(&adapt, !p->force_lane);
+            } else {
+                adapt_step(&adapt);
             }
             t = p->times[k + 1];
             const double *src = p->src_val + (size_t)(k + 1) * (size_t)p->n_src;

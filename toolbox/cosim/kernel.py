@@ -95,7 +95,7 @@ class _Plan(ctypes.Structure):
         ("visit_index", _c_int_p), ("visit_conn_off", _c_int_p), ("visit_conn", _c_int_p),
         ("threads", ctypes.c_int), ("calib_steps", ctypes.c_long), ("spin_ns", ctypes.c_long),
         ("force_lane", _c_int_p), ("lane_out", _c_int_p), ("cost_out", _c_double_p),
-        ("threads_out", _c_int_p),
+        ("threads_out", _c_int_p), ("two_thread_steps", _P(ctypes.c_long)),
     ]
 
 
@@ -414,11 +414,13 @@ class _Compiled:
         self.lane_out = (ctypes.c_int * max(1, n_fmu))()
         self.cost_out = (ctypes.c_double * max(1, n_fmu))()
         self.threads_out = (ctypes.c_int * 1)()
+        self.two_thread_steps = (ctypes.c_long * 1)()
         plan = self.plan
         plan.threads, plan.calib_steps, plan.spin_ns = n_threads, CALIBRATION_STEPS, SPIN_NS
         plan.lane_out = ctypes.cast(self.lane_out, _c_int_p)
         plan.cost_out = ctypes.cast(self.cost_out, _c_double_p)
         plan.threads_out = ctypes.cast(self.threads_out, _c_int_p)
+        plan.two_thread_steps = ctypes.cast(self.two_thread_steps, _P(ctypes.c_long))
         if lanes is not None:
             self.force_lane = _ints(lanes)
             plan.force_lane = ctypes.cast(self.force_lane, _c_int_p)
@@ -515,8 +517,10 @@ def simulate(diagram, duration, t0=0.0, ordering=None, time_grid="nanoseconds", 
         bits with 1 or 2 (every FMU sees the same calls in the same order; docs/cosim.md,
         "Speed"). None: :data:`DEFAULT_THREADS`.
     split : dict, optional
-        FMU block name -> 0 (the calling thread) or 1 (the second thread), instead of the
-        timed split, for every FMU block; for checking that the split does not matter.
+        FMU block name -> 0 (the calling thread) or 1 (the second thread), for every FMU
+        block: this split instead of the timed one, and two threads at every step after
+        the calibration (no switching to one thread under load); for checking that the
+        split does not matter.
 
     Returns
     -------
@@ -560,7 +564,8 @@ def simulate(diagram, duration, t0=0.0, ordering=None, time_grid="nanoseconds", 
     stopped = _Stopped(message) if rc == 2 else None
     info = {"master": "kernel", "steps": done.value, "dt": diagram.dt, "wall_s": wall,
             "setup_s": t_setup, "ordering": ordering, "time_grid": time_grid,
-            "threads": compiled.threads_out[0]}
+            "threads": compiled.threads_out[0],
+            "two_thread_steps": compiled.two_thread_steps[0]}
     if info["threads"] == 2:
         info["split"] = [[name for name, lane in zip(fmu_names, compiled.lane_out)
                           if lane == k] for k in (0, 1)]
