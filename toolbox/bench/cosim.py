@@ -1,33 +1,45 @@
 """``tics bench cosim``: the seven-FMU teleoperation loop, 15 s at 1 kHz, four masters.
 
-* our compiled kernel (:mod:`toolbox.cosim.kernel`: one C call per run);
+* our compiled kernel (:mod:`toolbox.cosim.kernel`: one C call per run), on one thread and
+  on two (``threads=1``, ``threads=2``: the FMUs split over two threads within each step);
 * ecos (ecospy) on the SSP archive exported from the same diagram (skipped, with a message,
-  when ecospy or its ``libtbb12`` is missing);
+  when ecospy or its ``libtbb12`` is missing), as it runs by default (its fixed-step
+  algorithm steps the FMUs in parallel on TBB's threads) and restricted to one CPU (a
+  child process pinned to one CPU before ecospy is loaded, so TBB starts no second
+  thread: ecospy has no switch for its parallel stepping);
 * libcosim (libcosimpy) on the same archive;
 * fmpy's ``FMU2Slave`` driven step by step from Python (:mod:`toolbox.cosim.master_fmpy`).
 
 Times are the stepping alone (kernel: the C call; ecos: ``step``; libcosim:
-``execution.step``; fmpy: the Python loop), in this process. Every repeat runs the kernel
-and each peer back to back, so that the machine's load affects them alike; a peer's ratio
-is the median over the repeats of (peer time / kernel time) in the same repeat, and the
-spread is the smallest and largest of those ratios. The kernel's setup (FMU extraction,
-plan) is reported separately.
+``execution.step``; fmpy: the Python loop). Every repeat runs, for each peer, the kernel
+on one thread, the kernel on two and the peer back to back, so that the machine's load
+affects them alike; a peer's ratio to either kernel is the median over the repeats of
+(peer time / that kernel's time) in the same repeat, and the spread is the smallest and
+largest of those ratios. The kernel's setup (FMU extraction, plan) is reported
+separately, and the load average (``/proc/loadavg``, 1 minute) at each repeat.
 
 Traces must agree: libcosim and fmpy run our default ordering (Jacobi), ecos its own
 (``"jacobi-refresh"`` on its ``"accumulated"`` time grid, docs/cosim.md); the largest
 difference of each from the kernel under that ordering, relative to each trace's peak, is
-reported (ecos from one recorded run).
+reported (ecos from one recorded run), and the kernel's two-thread traces must equal its
+one-thread traces bit for bit.
 
 The floor: ``model_us_per_step`` is the sum over the seven FMUs of each one stepped alone on
 the inputs it saw in the loop (:func:`toolbox.bench.fmu_floor.floor`, which checks that the
-replayed outputs equal the loop's traces), i.e. the FMUs' own code, which every master pays;
-a master's overhead is its time minus it.
+replayed outputs equal the loop's traces), i.e. the FMUs' own code, which every master pays
+on one thread; a master's overhead is its time minus it.
 """
 
+import contextlib
+import multiprocessing
+import os
 import statistics
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+
+import numpy as np
 
 from toolbox.bench import fmu_floor
 from toolbox.cosim import kernel, master_fmpy, ssp
@@ -38,18 +50,40 @@ from toolbox.systems.teleop import teleop_diagram
 DURATION_S = 15.0
 #: the peer-to-kernel ratio the loop is built for (docs/benchmarks.md)
 TARGET_RATIO_ECOS = 10.0
+#: the kernel's two configurations, in the order each repeat runs them
+KERNELS = {"kernel_1_thread": 1, "kernel_2_threads": 2}
 
 
-def _peers(d, path, have_ecos):
+def _pin_to_one_cpu():
+    """Initializer of the one-CPU ecos process: before ecospy (and TBB) is loaded."""
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+
+
+def _ecos_wall(path, dt):
+    """One timed ecos run (in the one-CPU process)."""
+    return ssp.run_ecos(path, [], dt, DURATION_S, observe=False).info["wall_s"]
+
+
+def _peers(d, path, have_ecos, one_cpu):
     """Name -> function running one timed peer run of the loop (seconds of stepping)."""
     peers = {}
     if have_ecos:
         peers["ecos"] = lambda: ssp.run_ecos(path, [], d.dt, DURATION_S,
                                              observe=False).info["wall_s"]
+        if one_cpu is not None:
+            peers["ecos_1_cpu"] = lambda: one_cpu.submit(_ecos_wall, path, d.dt).result()
     peers["libcosim"] = lambda: ssp.run_libcosim(path, d.traces, d.dt, DURATION_S,
                                                  observe=False).info["wall_s"]
     peers["fmpy"] = lambda: master_fmpy.simulate(d, DURATION_S).info["wall_s"]
     return peers
+
+
+def _load():
+    """The 1-minute load average (None where /proc/loadavg does not exist)."""
+    try:
+        return float(Path("/proc/loadavg").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 def _agreement(d, path, have_ecos, ours):
@@ -57,12 +91,21 @@ def _agreement(d, path, have_ecos, ours):
     out = {"libcosim": max_relative_difference(
         ssp.run_libcosim(path, d.traces, d.dt, DURATION_S), ours)}
     out["fmpy"] = max_relative_difference(master_fmpy.simulate(d, DURATION_S), ours)
+    # ecos's ordering on the kernel's two configurations: the same bits
+    refresh = [kernel.simulate(d, DURATION_S, ordering="jacobi-refresh",
+                               time_grid="accumulated", threads=k) for k in (1, 2)]
+    out["refresh_identical"] = all(np.array_equal(refresh[0][t], refresh[1][t])
+                                   for t in d.traces)
     if have_ecos:
-        refresh = kernel.simulate(d, DURATION_S, ordering="jacobi-refresh",
-                                  time_grid="accumulated")
         out["ecos"] = max_relative_difference(ssp.run_ecos(path, d.traces, d.dt, DURATION_S),
-                                              refresh)
+                                              refresh[0])
     return out
+
+
+def _summary(values, n):
+    """Median and [min, max] of run times in us per step."""
+    us = [v / n * 1e6 for v in values]
+    return statistics.median(us), [min(us), max(us)]
 
 
 def bench(repeats=5):
@@ -72,64 +115,93 @@ def bench(repeats=5):
     t0 = time.perf_counter()
     kernel.simulate(d, 0.1)                 # compile the kernel and warm the caches
     have_ecos = ssp.ecos_available()
-    with tempfile.TemporaryDirectory() as tmp:
+    one_cpu_possible = have_ecos and hasattr(os, "sched_setaffinity")
+    loads, runs = [], {name: [] for name in KERNELS}
+    with tempfile.TemporaryDirectory() as tmp, contextlib.ExitStack() as stack:
+        one_cpu = stack.enter_context(ProcessPoolExecutor(
+            1, multiprocessing.get_context("spawn"), initializer=_pin_to_one_cpu)) \
+            if one_cpu_possible else None
         path = ssp.export_ssp(d, Path(tmp) / "teleop.ssp", stop_time=DURATION_S)
-        peers = _peers(d, path, have_ecos)
-        ours, walls = [], {name: [] for name in peers}
-        kernel_walls = {name: [] for name in peers}
+        peers = _peers(d, path, have_ecos, one_cpu)
+        if "ecos_1_cpu" in peers:
+            peers["ecos_1_cpu"]()           # load ecospy in the one-CPU process
+        walls = {name: [] for name in peers}
+        kernel_walls = {(k, name): [] for k in KERNELS for name in peers}
         for _ in range(repeats):
+            loads.append(_load())
             for name, run in peers.items():
-                res = kernel.simulate(d, DURATION_S)
-                ours.append(res)
-                kernel_walls[name].append(res.info["wall_s"])
+                for k, threads in KERNELS.items():
+                    res = kernel.simulate(d, DURATION_S, threads=threads)
+                    runs[k].append(res)
+                    kernel_walls[k, name].append(res.info["wall_s"])
                 walls[name].append(run())
-        agreement = _agreement(d, path, have_ecos, ours[0])
+        agreement = _agreement(d, path, have_ecos, runs["kernel_1_thread"][0])
     floor = fmu_floor.floor(d, DURATION_S, repeats=3)
-    n = ours[0].info["steps"]
-    us = lambda s: s / n * 1e6  # noqa: E731
-    k_all = [r.info["wall_s"] for r in ours]
+    one, two = runs["kernel_1_thread"][0], runs["kernel_2_threads"][0]
+    n = one.info["steps"]
     result = {
         "benchmark": "cosim", "design": design.name, "fmus": len(d.blocks),
         "connections": len(d.connections), "traces": len(d.traces), "steps": n,
-        "step_s": d.dt, "repeats": repeats, "ecos": have_ecos,
-        "kernel_us_per_step": us(statistics.median(k_all)),
-        "kernel_us_per_step_range": [us(min(k_all)), us(max(k_all))],
-        "kernel_setup_s": statistics.median(r.info["setup_s"] for r in ours),
+        "step_s": d.dt, "repeats": repeats, "ecos": have_ecos, "load_average": loads,
+        "kernels": {},
+        "two_threads_identical": all(np.array_equal(one[t], two[t]) for t in d.traces)
+        and agreement["refresh_identical"],
         "model_us_per_step": floor["us_per_step"],
         "model_us_per_step_by_block": floor["us_per_step_by_block"],
         "model_replay_identical": floor["identical"],
         "peers": {},
         "target_ratio_ecos": TARGET_RATIO_ECOS,
     }
-    result["kernel_overhead_us_per_step"] = \
-        result["kernel_us_per_step"] - result["model_us_per_step"]
-    for name in peers:
-        ratios = [p / k for p, k in zip(walls[name], kernel_walls[name])]
-        diff, where = agreement[name]
-        result["peers"][name] = {
-            "us_per_step": us(statistics.median(walls[name])),
-            "us_per_step_range": [us(min(walls[name])), us(max(walls[name]))],
-            "ratio_to_kernel": statistics.median(ratios),
-            "ratio_range": [min(ratios), max(ratios)],
-            "overhead_us_per_step": us(statistics.median(walls[name])) -
-            result["model_us_per_step"],
-            "max_rel_difference": diff, "worst_trace": where,
-            "ordering": "jacobi-refresh, accumulated" if name == "ecos" else "jacobi",
+    for k in KERNELS:
+        med, spread = _summary([r.info["wall_s"] for r in runs[k]], n)
+        last = runs[k][-1].info
+        result["kernels"][k] = {
+            "us_per_step": med, "us_per_step_range": spread,
+            "setup_s": statistics.median(r.info["setup_s"] for r in runs[k]),
+            "overhead_us_per_step": med - result["model_us_per_step"],
+            "two_thread_steps": statistics.median(r.info["two_thread_steps"] / n
+                                                  for r in runs[k]),
+            "split": last.get("split"),
         }
+    for name in peers:
+        med, spread = _summary(walls[name], n)
+        result["peers"][name] = {
+            "us_per_step": med, "us_per_step_range": spread,
+            "overhead_us_per_step": med - result["model_us_per_step"],
+            "ordering": "jacobi" if name in ("libcosim", "fmpy") else
+            "jacobi-refresh, accumulated",
+        }
+        diff, where = agreement["ecos" if name == "ecos_1_cpu" else name]
+        result["peers"][name].update(max_rel_difference=diff, worst_trace=where)
+        for k in KERNELS:
+            ratios = [p / w for p, w in zip(walls[name], kernel_walls[k, name])]
+            result["peers"][name][f"ratio_to_{k}"] = statistics.median(ratios)
+            result["peers"][name][f"ratio_to_{k}_range"] = [min(ratios), max(ratios)]
     result["bench_wall_s"] = time.perf_counter() - t0
     return result
 
 
 def format_result(r):
+    loads = ", ".join("?" if v is None else f"{v:.2f}" for v in r["load_average"])
     lines = [
         f"bench cosim: {r['design']}, {r['fmus']} FMUs, {r['connections']} connections, "
         f"{r['traces']} traces, {r['steps']} steps of {r['step_s'] * 1e3:g} ms, "
-        f"medians of {r['repeats']} repeats [min, max]",
-        f"  kernel   {r['kernel_us_per_step']:8.2f} us/step "
-        f"[{r['kernel_us_per_step_range'][0]:.2f}, {r['kernel_us_per_step_range'][1]:.2f}] (setup {r['kernel_setup_s'] * 1e3:.0f} ms "
-        "per run)",
-        f"  floor    {r['model_us_per_step']:8.2f} us/step: the FMUs' own code (kernel overhead "
-        f"{r['kernel_overhead_us_per_step']:.2f} us)",
+        f"medians of {r['repeats']} repeats [min, max]; load average {loads}",
+    ]
+    for k, v in r["kernels"].items():
+        label = k.replace("kernel_", "kernel ").replace("_", " ")
+        extra = ""
+        if v["split"]:
+            extra = (f", on two threads {v['two_thread_steps'] * 100:.0f} % of the steps, "
+                     f"split {' | '.join(' '.join(s) for s in v['split'])}")
+        lines.append(f"  {label:17s} {v['us_per_step']:8.2f} us/step [{v['us_per_step_range'][0]:.2f}, "
+                     f"{v['us_per_step_range'][1]:.2f}] (setup {v['setup_s'] * 1e3:.0f} ms per "
+                     f"run{extra})")
+    lines += [
+        "    two-thread traces identical to one thread's (jacobi, jacobi-refresh): "
+        f"{r['two_threads_identical']}",
+        f"  floor             {r['model_us_per_step']:8.2f} us/step: the FMUs' own code on one "
+        "thread",
         "    per FMU alone: " + ", ".join(f"{k} {v:.2f}" for k, v in
                                          r["model_us_per_step_by_block"].items()),
     ]
@@ -138,10 +210,15 @@ def format_result(r):
                      "Debian's libtbb12, `make tbb`)")
     for name, p in r["peers"].items():
         target = f", target >= {r['target_ratio_ecos']:g}x" if name == "ecos" else ""
-        source = " (our SSP export)" if name in ("ecos", "libcosim") else ""
+        source = " (our SSP export)" if name in ("ecos", "libcosim") else \
+            " (our SSP export, pinned to one CPU)" if name == "ecos_1_cpu" else ""
         lines.append(
-            f"  {name:8s} {p['us_per_step']:8.2f} us/step [{p['us_per_step_range'][0]:.2f}, "
-            f"{p['us_per_step_range'][1]:.2f}]{source} = {p['ratio_to_kernel']:.1f}x the kernel "
-            f"[{p['ratio_range'][0]:.1f}, {p['ratio_range'][1]:.1f}]{target}; max difference "
+            f"  {name:17s} {p['us_per_step']:8.2f} us/step [{p['us_per_step_range'][0]:.2f}, "
+            f"{p['us_per_step_range'][1]:.2f}]{source}; max difference "
             f"{p['max_rel_difference']:.1e} ({p['worst_trace']}, {p['ordering']})")
+        for k in r["kernels"]:
+            lines.append(
+                f"    = {p[f'ratio_to_{k}']:.1f}x the {k.replace('_', ' ')} "
+                f"[{p[f'ratio_to_{k}_range'][0]:.1f}, {p[f'ratio_to_{k}_range'][1]:.1f}]"
+                f"{target}")
     return "\n".join(lines)

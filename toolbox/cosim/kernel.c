@@ -662,7 +662,7 @@ typedef struct {
     double cost_blocks;
     lane_t lane[3];                /* the calling thread's share, the worker's, all (solo) */
     /* the meeting of the two threads */
-    atomic_int go, ack, quit, sleepers;
+    atomic_int go, taken, ack, quit, sleepers;
     pthread_mutex_t mutex;
     pthread_cond_t cond;
 } run_t;
@@ -815,17 +815,34 @@ static void post(run_t *r, atomic_int *word, int v)
     }
 }
 
-/* the worker: lane 1, once per posted step, until quit */
+/* Posted steps are numbered 1, 2, ..., SEQ_WRAP, 1, ...  Lane 1 of a posted step is run
+ * by whichever thread first moves `taken` from the number before to the step's: the worker
+ * when it is running, else the calling thread once its own lane is done, so a step never
+ * waits for a worker that has no core. */
+#define SEQ_WRAP 0x3fffffff
+
+static int seq_after(int v) { return v % SEQ_WRAP + 1; }
+static int seq_before(int v) { return v == 1 ? SEQ_WRAP : v - 1; }
+
+static int claim(run_t *r, int seq)
+{
+    int expected = seq_before(seq);
+    return atomic_compare_exchange_strong(&r->taken, &expected, seq);
+}
+
+/* the worker: lane 1 of each posted step it claims, until quit */
 static void *worker(void *arg)
 {
     run_t *r = arg;
-    int seen = 0;
+    int seen = SEQ_WRAP;
     for (;;) {
         seen = wait_change(r, &r->go, seen);
         if (atomic_load(&r->quit))
             return NULL;
-        lane_step(r, &r->lane[1], r->k);
-        post(r, &r->ack, seen);
+        if (claim(r, seen)) {
+            lane_step(r, &r->lane[1], r->k);
+            post(r, &r->ack, seen);
+        }
     }
 }
 
@@ -874,12 +891,16 @@ static lane_t *step_all(run_t *r, long k, int parallel, int *stop)
         *stop = solo->stop;
         return solo->key != KEY_NONE ? solo : NULL;
     }
-    /* the worker has acknowledged every earlier step: ack holds the last one's number */
+    /* every earlier step's lane 1 is done: ack changes next when the worker ends this one */
     int before = atomic_load_explicit(&r->ack, memory_order_relaxed);
+    int seq = seq_after(atomic_load_explicit(&r->go, memory_order_relaxed));
     r->k = k;
-    post(r, &r->go, (int)(k % 0x3fffffff) + 1);
+    post(r, &r->go, seq);
     lane_step(r, &r->lane[0], k);
-    wait_change(r, &r->ack, before);
+    if (claim(r, seq))
+        lane_step(r, &r->lane[1], k);
+    else
+        wait_change(r, &r->ack, before);
     *stop = -1;
     for (int l = 0; l < 2; l++) {
         lane_t *L = &r->lane[l];
@@ -891,17 +912,18 @@ static lane_t *step_all(run_t *r, long k, int parallel, int *stop)
     return first;
 }
 
-/* One thread or two, window by window: on a loaded machine the second thread may wait
- * for a core, and a step is then slower on two threads than on one.  Each window of
- * ADAPT_WINDOW steps is timed and the next runs in the mode with the lower time per step
- * (each mode's latest window).  The other mode is tried again after `every` windows, an
- * interval that doubles (up to PROBE_MAX) each time the trial loses; a trial ends early,
- * lost, once it has run TRIAL_MIN steps at TRIAL_MARGIN times the other mode's time per
- * step or slower (a core taken by other work), so that a losing trial costs little.  The first window after the calibration runs on one
- * thread, the second tries two.  The choice moves where the FMUs run, never what they
- * compute. */
-enum { ADAPT_WINDOW = 512, PROBE_MIN = 16, PROBE_MAX = 1024, PROBE_CHECK = 16, TRIAL_MIN = 128 };
+/* One thread or two, window by window.  Where the worker gets no core, the calling
+ * thread runs both lanes (see claim), but still pays for waking it; then one thread is
+ * faster.  Each window of ADAPT_WINDOW steps is timed and the next runs in the mode with
+ * the lower time per step (each mode's latest window).  The other mode is tried again
+ * after `every` windows, an interval that doubles (up to PROBE_MAX) each time the trial
+ * loses.  A trial ends early, lost, when it runs at TRIAL_FAR times the other mode's time
+ * per step or slower (checked every PROBE_CHECK steps), or at TRIAL_MARGIN times after
+ * TRIAL_MIN steps.  The first window after the calibration runs on one thread, the
+ * second tries two.  The choice moves where the FMUs run, never what they compute. */
+enum { ADAPT_WINDOW = 512, PROBE_MIN = 4, PROBE_MAX = 256, PROBE_CHECK = 16, TRIAL_MIN = 128 };
 #define TRIAL_MARGIN 1.5
+#define TRIAL_FAR 3.0
 
 typedef struct {
     int on;                        /* 0: the mode stays (a forced split: two threads) */
@@ -925,8 +947,9 @@ static void adapt_step(adapt_t *a)
     if (!a->on || (++a->steps < ADAPT_WINDOW && !(a->trial && a->steps % PROBE_CHECK == 0)))
         return;
     double now = now_s(), spent = now - a->start;
-    if (a->steps < ADAPT_WINDOW &&
-        (a->steps < TRIAL_MIN || spent <= TRIAL_MARGIN * a->per_step[!a->mode] * a->steps))
+    double other = a->per_step[!a->mode] * (double)a->steps;
+    if (a->steps < ADAPT_WINDOW && spent <= TRIAL_FAR * other &&
+        (a->steps < TRIAL_MIN || spent <= TRIAL_MARGIN * other))
         return;                    /* a trial not (yet) clearly slower than the other mode */
     a->per_step[a->mode] = spent / (double)a->steps;
     a->start = now;
@@ -996,7 +1019,8 @@ int tics_run(const tics_plan *p, double *trace, long *done_steps, char *err, int
         goto done;
     }
     *r = (run_t){.p = p, .fmu = fmu, .spec = spec, .env = env, .Y = Y, .U = U, .ssx = ssx,
-                 .held = held, .scratch = scratch, .ss_x_off = ss_x_off};
+                 .held = held, .scratch = scratch, .ss_x_off = ss_x_off, .go = SEQ_WRAP,
+                 .taken = SEQ_WRAP};
     /* the solo lane (every FMU and the blocks: the one-thread kernel) shares the calling
      * thread's scratch with lane 0; the worker has its own */
     for (int l = 0; l < 3; l++) {
@@ -1126,7 +1150,7 @@ int tics_run(const tics_plan *p, double *trace, long *done_steps, char *err, int
 done:
     if (started > 0) {
         atomic_store(&r->quit, 1);
-        post(r, &r->go, -1);
+        post(r, &r->go, seq_after(atomic_load(&r->go)));
         pthread_join(thread, NULL);
         pthread_mutex_destroy(&r->mutex);
         pthread_cond_destroy(&r->cond);
