@@ -7,9 +7,9 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
-
 from cosim_helpers import design, fmu_dir
 from test_cosim_exchange import MIXER2, MIXER3, _mixer_pair, _pythonfmu
+
 from toolbox.cosim import kernel
 from toolbox.errors import UserError
 from toolbox.systems.teleop import teleop_diagram
@@ -45,7 +45,7 @@ def test_two_threads_give_the_bits_of_one_under_every_ordering_and_split(loop, o
         assert not _same(one, two, loop.traces), ordering
     # the timed split (and the switching between one and two threads it may do)
     timed = kernel.simulate(loop, DURATION, ordering=ordering, threads=2)
-    assert sorted(sum(timed.info["split"], [])) == sorted(SPLITS[0])
+    assert sorted(timed.info["split"][0] + timed.info["split"][1]) == sorted(SPLITS[0])
     assert min(map(len, timed.info["split"])) >= 1
     assert set(timed.info["fmu_us_per_step"]) == set(SPLITS[0])
     assert not _same(one, timed, loop.traces)
@@ -131,3 +131,20 @@ def test_one_thread_when_there_is_one_fmu_or_one_cpu(monkeypatch):
     assert kernel.check_threads(None, 7) == kernel.DEFAULT_THREADS
     monkeypatch.setattr(kernel.os, "sched_getaffinity", lambda pid: {0})
     assert kernel.check_threads(2, 7) == 1
+
+
+def test_cosim_command_threads_option(loop, tmp_path, capsys):
+    from toolbox.cli import main
+    from toolbox.cosim import ssp
+
+    path = ssp.export_ssp(loop, tmp_path / "loop.ssp", stop_time=0.3)
+    for n in (1, 2):
+        assert main(["cosim", str(path), "--threads", str(n), "--out", str(tmp_path / f"{n}")]) == 0
+    assert (tmp_path / "1/loop/traces.csv").read_bytes() == \
+        (tmp_path / "2/loop/traces.csv").read_bytes()
+    capsys.readouterr()
+    assert main(["cosim", str(path), "--threads", "2", "--master", "fmpy",
+                 "--out", str(tmp_path / "f")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [("tics: error: --threads: the fmpy master runs on one thread; expected no "
+                    "--threads with --master fmpy, found --threads 2")]

@@ -184,9 +184,9 @@ def bench(repeats=5):
 def format_result(r):
     loads = ", ".join("?" if v is None else f"{v:.2f}" for v in r["load_average"])
     lines = [
-        f"bench cosim: {r['design']}, {r['fmus']} FMUs, {r['connections']} connections, "
-        f"{r['traces']} traces, {r['steps']} steps of {r['step_s'] * 1e3:g} ms, "
-        f"medians of {r['repeats']} repeats [min, max]; load average {loads}",
+        (f"bench cosim: {r['design']}, {r['fmus']} FMUs, {r['connections']} connections, "
+         f"{r['traces']} traces, {r['steps']} steps of {r['step_s'] * 1e3:g} ms, "
+         f"medians of {r['repeats']} repeats [min, max]; load average {loads}"),
     ]
     for k, v in r["kernels"].items():
         label = k.replace("kernel_", "kernel ").replace("_", " ")
@@ -194,14 +194,14 @@ def format_result(r):
         if v["split"]:
             extra = (f", on two threads {v['two_thread_steps'] * 100:.0f} % of the steps, "
                      f"split {' | '.join(' '.join(s) for s in v['split'])}")
-        lines.append(f"  {label:17s} {v['us_per_step']:8.2f} us/step [{v['us_per_step_range'][0]:.2f}, "
-                     f"{v['us_per_step_range'][1]:.2f}] (setup {v['setup_s'] * 1e3:.0f} ms per "
-                     f"run{extra})")
+        low, high = v["us_per_step_range"]
+        lines.append(f"  {label:17s} {v['us_per_step']:8.2f} us/step [{low:.2f}, {high:.2f}] "
+                     f"(setup {v['setup_s'] * 1e3:.0f} ms per run{extra})")
     lines += [
-        "    two-thread traces identical to one thread's (jacobi, jacobi-refresh): "
-        f"{r['two_threads_identical']}",
-        f"  floor             {r['model_us_per_step']:8.2f} us/step: the FMUs' own code on one "
-        "thread",
+        ("    two-thread traces identical to one thread's (jacobi, jacobi-refresh): "
+         f"{r['two_threads_identical']}"),
+        (f"  floor             {r['model_us_per_step']:8.2f} us/step: the FMUs' own code on "
+         "one thread"),
         "    per FMU alone: " + ", ".join(f"{k} {v:.2f}" for k, v in
                                          r["model_us_per_step_by_block"].items()),
     ]

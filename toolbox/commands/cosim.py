@@ -1,4 +1,5 @@
-"""``tics cosim DESIGN|FILE.ssp [--duration S] [--ordering O] [--out DIR]``: run a co-simulation.
+"""``tics cosim DESIGN|FILE.ssp [--duration S] [--ordering O] [--threads N] [--out DIR]``:
+run a co-simulation.
 
 ``FILE.ssp`` (an SSP 1.0 archive, ours or another tool's, see toolbox/cosim/ssp.py): its
 components with their parameter values, connections with their transformations, step size
@@ -29,6 +30,7 @@ def run(args):
                         f"{args.duration!r}")
     if args.design.endswith(".ssp"):
         return _run_ssp(args)
+    threads = {} if getattr(args, "threads", None) is None else {"threads": args.threads}
     if args.master != "kernel":
         raise UserError("--master: a design runs in the kernel; expected 'kernel', found "
                         f"{args.master!r} (--master fmpy is for FILE.ssp)")
@@ -36,10 +38,11 @@ def run(args):
     out = Path(args.out) / design.name
     what = studies.kind(design)
     if what == "teleop":
-        s = studies.run_teleop(design, out, args.duration, ordering=args.ordering)
+        s = studies.run_teleop(design, out, args.duration, ordering=args.ordering, **threads)
+        threads_used = f"{s['kernel_threads']} thread{'s' if s['kernel_threads'] > 1 else ''}"
         print(f"tics cosim {design.name}: {s['steps']} steps ({s['ordering']}), kernel "
-              f"{s['kernel_us_per_step']:.2f} "
-              f"us/step, peak coupling force {s['max_coupling_force_N']:.3g} N, peak wall "
+              f"{s['kernel_us_per_step']:.2f} us/step ({threads_used}), peak coupling force "
+              f"{s['max_coupling_force_N']:.3g} N, peak wall "
               f"penetration {s['max_penetration_m'] * 1e3:.3g} mm")
         print(f"  force noise: {s['noise_rows_agree_10pct']}/{s['noise_rows_pqn_valid']} cases "
               f"within 10 % of the Lyapunov prediction where PQN holds (worst "
@@ -50,7 +53,7 @@ def run(args):
         if args.ordering not in (None, "jacobi"):
             raise UserError(f"--ordering: {design.name} runs its open-loop experiment with the "
                             f"Jacobi rule; expected 'jacobi', found {args.ordering!r}")
-        s = studies.run_experiment(design, out, args.duration)
+        s = studies.run_experiment(design, out, args.duration, **threads)
         print(f"tics cosim {design.name}: {s['n_runs']} Monte Carlo runs of "
               f"{s['duration_s']:g} s per case; PQN verdict: "
               f"{'valid' if s['pqn_verdict']['valid'] else 'NOT valid'}")
@@ -80,6 +83,12 @@ def _run_ssp(args):
         raise UserError(f"{path}: no such file")
     out = Path(args.out) / path.stem
     master = {"kernel": kernel, "fmpy": master_fmpy}[args.master]
+    options = {}
+    if getattr(args, "threads", None) is not None:
+        if args.master != "kernel":
+            raise UserError(f"--threads: the fmpy master runs on one thread; expected no "
+                            f"--threads with --master fmpy, found --threads {args.threads}")
+        options["threads"] = args.threads
     with tempfile.TemporaryDirectory(prefix="tics-ssp-") as tmp:
         archive = ssp.read_ssp(path, tmp)
         duration = args.duration
@@ -89,13 +98,14 @@ def _run_ssp(args):
                                 "give --duration")
             duration = archive.stop_time - archive.start_time
         res = master.simulate(archive.diagram, duration, t0=archive.start_time,
-                              ordering=args.ordering)
+                              ordering=args.ordering, **options)
     d = archive.diagram
     files = list(res.save(out, "traces"))
     summary = {"archive": str(path), "kind": "ssp", "components": len(d.blocks),
                "connections": len(d.connections), "step_s": d.dt,
                "start_time_s": archive.start_time, "duration_s": duration,
                "steps": res.info["steps"], "master": res.info["master"],
+               "threads": res.info.get("threads", 1),
                "ordering": res.info["ordering"], "traces": len(res.names),
                "stopped": res.info.get("stopped")}
     write_json(out / "summary.json", summary)

@@ -33,18 +33,19 @@ def kind(design):
 
 
 def run_teleop(design, out, duration=None, fmu_dir=None, progress=True, noise=None,
-               ordering=None):
+               ordering=None, threads=None):
     """Traces of the teleoperation loop and the noise study; returns the summary dict.
 
     ``noise`` overrides the study's grid: dict with ``kd``, ``cutoffs_hz``, ``n_runs``.
-    ``ordering`` overrides the design's ``[cosim] ordering`` for the traces run.
+    ``ordering`` overrides the design's ``[cosim] ordering`` for the traces run, ``threads``
+    the kernel's (:func:`toolbox.cosim.kernel.simulate`).
     """
     out = Path(out)
     cfg = teleop_config(design)
     duration = cfg.duration_s if duration is None else duration
     check_samples(duration, design.rate_hz, "duration", None)
     dia = teleop_diagram(design, cfg, fmu_dir)
-    res = kernel.simulate(dia, duration, ordering=ordering or cfg.ordering)
+    res = kernel.simulate(dia, duration, ordering=ordering or cfg.ordering, threads=threads)
     files = list(res.save(out, "teleop_traces"))
     files.append(res.plot(out / "teleop_traces.png", [
         ("z [m]", ["master.p_z", "slave.p_z", "master.pd_z"]),
@@ -61,6 +62,7 @@ def run_teleop(design, out, duration=None, fmu_dir=None, progress=True, noise=No
     summary = {
         "design": design.name, "kind": "teleop", "duration_s": duration,
         "steps": res.info["steps"], "ordering": res.info["ordering"], "kernel_us_per_step": res.info["wall_s"] / res.info["steps"] * 1e6,
+        "kernel_threads": res.info["threads"],
         "max_coupling_force_N": float(max(abs(res[f"coupling.F_{a}"]).max() for a in AXES)),
         "max_penetration_m": float(res["slave.penetration"].max()),
         "noise_rows": len(rows), "noise_rows_pqn_valid": len(valid),
@@ -84,9 +86,10 @@ def variant_label(design, dither=None):
 
 
 def run_experiment(design, out, duration=None, fmu_dir=None, progress=True, n_runs=None,
-                   configurations=None):
+                   configurations=None, threads=None):
     """Figs. 12-13 by co-simulation: the paper's motion and the incommensurate variant
-    (the same motion plus the dither of :mod:`toolbox.studies.phantom_experiment`)."""
+    (the same motion plus the dither of :mod:`toolbox.studies.phantom_experiment`);
+    ``threads``: the kernel's for the traces run (its one FMU runs on one thread)."""
     from toolbox.analysis.pqn_validity import check_design
 
     out = Path(out)
@@ -99,7 +102,7 @@ def run_experiment(design, out, duration=None, fmu_dir=None, progress=True, n_ru
     # one run's traces, as every co-simulation leaves them
     fmu = ensure_fmus(["encoder_bank3"], fmu_dir)["encoder_bank3"]
     dia = phantom_experiment.experiment_diagram(design, design.trajectory, None, fmu)
-    res = kernel.simulate(dia, cfg.duration_s)
+    res = kernel.simulate(dia, cfg.duration_s, threads=threads)
     files += list(res.save(out, "experiment_traces"))
     files.append(res.plot(out / "experiment_traces.png", [
         ("q [rad]", [f"reference.q{i}" for i in (1, 2, 3)]),
