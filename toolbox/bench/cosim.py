@@ -1,7 +1,9 @@
 """``tics bench cosim``: the seven-FMU teleoperation loop, 15 s at 1 kHz, four masters.
 
-* our compiled kernel (:mod:`toolbox.cosim.kernel`: one C call per run), on one thread and
-  on two (``threads=1``, ``threads=2``: the FMUs split over two threads within each step);
+* our compiled kernel (:mod:`toolbox.cosim.kernel`: one C call per run), on one thread,
+  on two (``threads=2``, the default: the FMUs split over two threads within each step,
+  window by window on one or two threads, whichever is faster under the load), and on two
+  at every step (the split of a first run forced: what the switching avoids under load);
 * ecos (ecospy) on the SSP archive exported from the same diagram (skipped, with a message,
   when ecospy or its ``libtbb12`` is missing), as it runs by default (its fixed-step
   algorithm steps the FMUs in parallel on TBB's threads) and restricted to one CPU (a
@@ -11,8 +13,8 @@
 * fmpy's ``FMU2Slave`` driven step by step from Python (:mod:`toolbox.cosim.master_fmpy`).
 
 Times are the stepping alone (kernel: the C call; ecos: ``step``; libcosim:
-``execution.step``; fmpy: the Python loop). Every repeat runs, for each peer, the kernel
-on one thread, the kernel on two and the peer back to back, so that the machine's load
+``execution.step``; fmpy: the Python loop). Every repeat runs, for each peer, the kernel's
+three configurations and the peer back to back, so that the machine's load
 affects them alike; a peer's ratio to either kernel is the median over the repeats of
 (peer time / that kernel's time) in the same repeat, and the spread is the smallest and
 largest of those ratios. The kernel's setup (FMU extraction, plan) is reported
@@ -27,7 +29,8 @@ one-thread traces bit for bit.
 The floor: ``model_us_per_step`` is the sum over the seven FMUs of each one stepped alone on
 the inputs it saw in the loop (:func:`toolbox.bench.fmu_floor.floor`, which checks that the
 replayed outputs equal the loop's traces), i.e. the FMUs' own code, which every master pays
-on one thread; a master's overhead is its time minus it.
+on one thread; a master's overhead is its time minus it. ``model_us_per_step_2_threads`` is
+the larger of the two threads' sums under the kernel's split: two threads at best.
 """
 
 import contextlib
@@ -50,8 +53,10 @@ from toolbox.systems.teleop import teleop_diagram
 DURATION_S = 15.0
 #: the peer-to-kernel ratio the loop is built for (docs/benchmarks.md)
 TARGET_RATIO_ECOS = 10.0
-#: the kernel's two configurations, in the order each repeat runs them
-KERNELS = {"kernel_1_thread": 1, "kernel_2_threads": 2}
+#: the kernel's configurations, in the order each repeat runs them: one thread, two (the
+#: default: each window of steps on one or two, whichever is faster under the load), and
+#: two at every step (the timed split of a first run, forced: what the switching avoids)
+KERNELS = ("kernel_1_thread", "kernel_2_threads", "kernel_2_threads_always")
 
 
 def _pin_to_one_cpu():
@@ -113,7 +118,13 @@ def bench(repeats=5):
     design = load_design("teleop_phantom")
     d = teleop_diagram(design)
     t0 = time.perf_counter()
-    kernel.simulate(d, 0.1)                 # compile the kernel and warm the caches
+    # compile the kernel, warm the caches, and time the split forced in one configuration
+    first = kernel.simulate(d, 1.0, threads=2)
+    options = {"kernel_1_thread": {"threads": 1}, "kernel_2_threads": {"threads": 2},
+               "kernel_2_threads_always": {"threads": 2}}
+    if first.info["threads"] == 2:
+        options["kernel_2_threads_always"]["split"] = {
+            name: k for k in (0, 1) for name in first.info["split"][k]}
     have_ecos = ssp.ecos_available()
     one_cpu_possible = have_ecos and hasattr(os, "sched_setaffinity")
     loads, runs = [], {name: [] for name in KERNELS}
@@ -130,22 +141,22 @@ def bench(repeats=5):
         for _ in range(repeats):
             loads.append(_load())
             for name, run in peers.items():
-                for k, threads in KERNELS.items():
-                    res = kernel.simulate(d, DURATION_S, threads=threads)
+                for k in KERNELS:
+                    res = kernel.simulate(d, DURATION_S, **options[k])
                     runs[k].append(res)
                     kernel_walls[k, name].append(res.info["wall_s"])
                 walls[name].append(run())
         agreement = _agreement(d, path, have_ecos, runs["kernel_1_thread"][0])
     floor = fmu_floor.floor(d, DURATION_S, repeats=3)
-    one, two = runs["kernel_1_thread"][0], runs["kernel_2_threads"][0]
+    one = runs["kernel_1_thread"][0]
     n = one.info["steps"]
     result = {
         "benchmark": "cosim", "design": design.name, "fmus": len(d.blocks),
         "connections": len(d.connections), "traces": len(d.traces), "steps": n,
         "step_s": d.dt, "repeats": repeats, "ecos": have_ecos, "load_average": loads,
         "kernels": {},
-        "two_threads_identical": all(np.array_equal(one[t], two[t]) for t in d.traces)
-        and agreement["refresh_identical"],
+        "two_threads_identical": agreement["refresh_identical"] and all(
+            np.array_equal(one[t], runs[k][0][t]) for k in KERNELS for t in d.traces),
         "model_us_per_step": floor["us_per_step"],
         "model_us_per_step_by_block": floor["us_per_step_by_block"],
         "model_replay_identical": floor["identical"],
@@ -177,6 +188,11 @@ def bench(repeats=5):
             ratios = [p / w for p, w in zip(walls[name], kernel_walls[k, name])]
             result["peers"][name][f"ratio_to_{k}"] = statistics.median(ratios)
             result["peers"][name][f"ratio_to_{k}_range"] = [min(ratios), max(ratios)]
+    split = result["kernels"]["kernel_2_threads_always"]["split"]
+    by_block = result["model_us_per_step_by_block"]
+    # two threads at best: the larger of the two threads' sums of the FMUs alone
+    result["model_us_per_step_2_threads"] = max(
+        sum(by_block[b] for b in lane) for lane in split) if split else None
     result["bench_wall_s"] = time.perf_counter() - t0
     return result
 
@@ -188,15 +204,19 @@ def format_result(r):
          f"{r['traces']} traces, {r['steps']} steps of {r['step_s'] * 1e3:g} ms, "
          f"medians of {r['repeats']} repeats [min, max]; load average {loads}"),
     ]
+    labels = {"kernel_1_thread": "kernel, 1 thread", "kernel_2_threads": "kernel, 2 threads",
+              "kernel_2_threads_always": "  always 2"}
     for k, v in r["kernels"].items():
-        label = k.replace("kernel_", "kernel ").replace("_", " ")
-        extra = ""
-        if v["split"]:
-            extra = (f", on two threads {v['two_thread_steps'] * 100:.0f} % of the steps, "
-                     f"split {' | '.join(' '.join(s) for s in v['split'])}")
+        if k == "kernel_1_thread":
+            extra = f" (setup {v['setup_s'] * 1e3:.0f} ms per run)"
+        elif not v["split"]:
+            extra = " (one thread: one CPU here)"
+        else:
+            extra = (f" (on two threads {v['two_thread_steps'] * 100:.0f} % of the steps, "
+                     f"split {' | '.join(' '.join(s) for s in v['split'])})")
         low, high = v["us_per_step_range"]
-        lines.append(f"  {label:17s} {v['us_per_step']:8.2f} us/step [{low:.2f}, {high:.2f}] "
-                     f"(setup {v['setup_s'] * 1e3:.0f} ms per run{extra})")
+        lines.append(f"  {labels[k]:17s} {v['us_per_step']:8.2f} us/step [{low:.2f}, "
+                     f"{high:.2f}]{extra}")
     lines += [
         ("    two-thread traces identical to one thread's (jacobi, jacobi-refresh): "
          f"{r['two_threads_identical']}"),
@@ -205,6 +225,9 @@ def format_result(r):
         "    per FMU alone: " + ", ".join(f"{k} {v:.2f}" for k, v in
                                          r["model_us_per_step_by_block"].items()),
     ]
+    if r["model_us_per_step_2_threads"] is not None:
+        lines.append(f"    on the two threads' split: {r['model_us_per_step_2_threads']:.2f} "
+                     "us/step (the larger thread's sum)")
     if not r["ecos"]:
         lines.append("  ecos     skipped: ecospy is not installed (pip install ecospy; it needs "
                      "Debian's libtbb12, `make tbb`)")
@@ -216,7 +239,7 @@ def format_result(r):
             f"  {name:17s} {p['us_per_step']:8.2f} us/step [{p['us_per_step_range'][0]:.2f}, "
             f"{p['us_per_step_range'][1]:.2f}]{source}; max difference "
             f"{p['max_rel_difference']:.1e} ({p['worst_trace']}, {p['ordering']})")
-        for k in r["kernels"]:
+        for k in ("kernel_1_thread", "kernel_2_threads"):
             lines.append(
                 f"    = {p[f'ratio_to_{k}']:.1f}x the {k.replace('_', ' ')} "
                 f"[{p[f'ratio_to_{k}_range'][0]:.1f}, {p[f'ratio_to_{k}_range'][1]:.1f}]"

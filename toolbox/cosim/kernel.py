@@ -11,6 +11,12 @@ pointers with preallocated buffers, and follows exactly the ordering rule of
 Why: fmpy's per-call overhead (ctypes argument conversion, Python loops) dominates a
 7-FMU loop at 1 kHz (about 67 us per step); the FMU code itself is a small fraction.
 
+Within a step the FMUs are independent (each reads the held inputs and writes its own
+outputs), so with ``threads=2`` the kernel steps them on two threads, split by their
+measured cost, and falls back to one thread, window by window, when the machine's load
+makes two slower; every FMU sees the same calls in the same order, so the traces are the
+same bits (docs/cosim.md, "Speed").
+
 The kernel is compiled with gcc on first use into ``cosim/`` in the build cache
 (:func:`toolbox.resources.cache_dir`) (the file name holds
 the SHA-256 of the source and flags, so a changed source is rebuilt).
@@ -54,7 +60,9 @@ CALIBRATION_STEPS = 64
 #: how long a waiting thread spins before it sleeps [ns] (kernel.c ``spin_ns``;
 #: docs/cosim.md, "Speed")
 SPIN_NS = 50_000
-#: threads=None: see :func:`simulate` and docs/cosim.md, "Speed" for why
+#: threads=None: two, measured faster than one on the 2-core machine when it is not loaded
+#: (the kernel itself goes back to one thread where the load makes two slower), and what
+#: ecos, the fastest peer, does by default (docs/cosim.md, "Speed")
 DEFAULT_THREADS = 2
 
 _P = ctypes.POINTER
