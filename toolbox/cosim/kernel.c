@@ -1086,9 +1086,9 @@ int tics_run(const tics_plan *p, double *trace, long *done_steps, char *err, int
     if (p->resolve)
         copy_all(p, Y, U);
 
-    /* the worker thread, started before the loop (nothing is allocated inside it); it
-     * sleeps until the first parallel step */
-    if (p->threads == 2 && p->n_fmu >= 2) {
+    /* the worker thread, started before the loop (nothing is allocated inside it) when
+     * the run is longer than the calibration; it sleeps until the first parallel step */
+    if (p->threads == 2 && p->n_fmu >= 2 && p->n_steps > p->calib_steps) {
         pthread_mutex_init(&r->mutex, NULL);
         pthread_cond_init(&r->cond, NULL);
         started = pthread_create(&thread, NULL, worker, r) == 0 ? 1 : -1;
