@@ -125,8 +125,8 @@ def _compile(path, sources, libs, what, flags=()):
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
         proc = subprocess.run([cc, *CFLAGS, *flags, f"-I{fmi_headers()}", *map(str, sources),
-                               "-o",
-                               str(tmp), *libs], capture_output=True, text=True, check=False)
+                               "-o", str(tmp), *libs], capture_output=True, text=True,
+                              check=False)
         if proc.returncode != 0:
             msg = " | ".join(line for line in proc.stderr.splitlines() if line.strip())[:1500]
             raise UserError(f"building {what} failed: {msg}")
