@@ -30,10 +30,12 @@
  * thread, and the traces are the same bits.  Each lane stops at its first failure; of
  * the two, the one that comes first in the one-thread order is reported (its key), so
  * the error text and the last completed point are those of one thread too.  The threads
- * meet twice per step through two counters (C11 atomics): the waiting side spins with a
- * pause instruction for at most spin_ns, then sleeps on a condition variable, so that a
- * loaded machine, where the other thread may not be running, does not burn a core.
- * See docs/cosim.md, "Speed".
+ * meet through counters (C11 atomics): the step posted, the step done, and who runs the
+ * worker's lane (the worker, or the calling thread when the worker has not started it);
+ * a waiting side spins with a pause instruction for at most spin_ns, then sleeps on a
+ * condition variable, so that a loaded machine, where the other thread may not be
+ * running, does not burn a core.  Window by window the run goes on one thread or two,
+ * whichever is faster under the load (adapt_step).  See docs/cosim.md, "Speed".
  */
 #include <dlfcn.h>
 #include <pthread.h>
