@@ -8,7 +8,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 from cosim_helpers import design, fmu_dir
-from test_cosim_exchange import MIXER2, MIXER3, _mixer_pair, _pythonfmu
+from test_cosim_exchange import MIXER2, MIXER3, _hand_archive, _mixer_pair, _pythonfmu
 
 from toolbox.cosim import kernel
 from toolbox.errors import UserError
@@ -133,15 +133,18 @@ def test_one_thread_when_there_is_one_fmu_or_one_cpu(monkeypatch):
     assert kernel.check_threads(2, 7) == 1
 
 
-def test_cosim_command_threads_option(loop, tmp_path, capsys):
-    from toolbox.cli import main
-    from toolbox.cosim import ssp
+def test_cosim_command_threads_option(tmp_path, capsys):
+    import json
 
-    path = ssp.export_ssp(loop, tmp_path / "loop.ssp", stop_time=0.3)
+    from toolbox.cli import main
+
+    path = _hand_archive(tmp_path / "hand.ssp")      # 2 FMUs, 150 steps
     for n in (1, 2):
         assert main(["cosim", str(path), "--threads", str(n), "--out", str(tmp_path / f"{n}")]) == 0
-    assert (tmp_path / "1/loop/traces.csv").read_bytes() == \
-        (tmp_path / "2/loop/traces.csv").read_bytes()
+        summary = json.loads((tmp_path / f"{n}/hand/summary.json").read_text())
+        assert summary["threads"] == n and summary["steps"] == 150
+    assert (tmp_path / "1/hand/traces.csv").read_bytes() == \
+        (tmp_path / "2/hand/traces.csv").read_bytes()
     capsys.readouterr()
     assert main(["cosim", str(path), "--threads", "2", "--master", "fmpy",
                  "--out", str(tmp_path / "f")]) == 2
