@@ -91,14 +91,16 @@ def _load():
         return None
 
 
-def _agreement(d, path, have_ecos, ours):
-    """Largest relative trace difference of each peer from the kernel (same ordering)."""
+def _agreement(d, path, have_ecos, ours, two):
+    """Largest relative trace difference of each peer from the kernel (same ordering);
+    ``two``: the options of the kernel on two threads at every step."""
     out = {"libcosim": max_relative_difference(
         ssp.run_libcosim(path, d.traces, d.dt, DURATION_S), ours)}
     out["fmpy"] = max_relative_difference(master_fmpy.simulate(d, DURATION_S), ours)
-    # ecos's ordering on the kernel's two configurations: the same bits
+    # ecos's ordering on one thread and on two: the same bits
     refresh = [kernel.simulate(d, DURATION_S, ordering="jacobi-refresh",
-                               time_grid="accumulated", threads=k) for k in (1, 2)]
+                               time_grid="accumulated", **options)
+               for options in ({"threads": 1}, two)]
     out["refresh_identical"] = all(np.array_equal(refresh[0][t], refresh[1][t])
                                    for t in d.traces)
     if have_ecos:
@@ -146,7 +148,8 @@ def bench(repeats=5):
                     runs[k].append(res)
                     kernel_walls[k, name].append(res.info["wall_s"])
                 walls[name].append(run())
-        agreement = _agreement(d, path, have_ecos, runs["kernel_1_thread"][0])
+        agreement = _agreement(d, path, have_ecos, runs["kernel_1_thread"][0],
+                               options["kernel_2_threads_always"])
     floor = fmu_floor.floor(d, DURATION_S, repeats=3)
     one = runs["kernel_1_thread"][0]
     n = one.info["steps"]
