@@ -923,7 +923,7 @@ static lane_t *step_all(run_t *r, long k, int parallel, int *stop)
  * per step or slower (checked every PROBE_CHECK steps), or at TRIAL_MARGIN times after
  * TRIAL_MIN steps.  The first window after the calibration runs on one thread, the
  * second tries two.  The choice moves where the FMUs run, never what they compute. */
-enum { ADAPT_WINDOW = 512, PROBE_MIN = 4, PROBE_MAX = 256, PROBE_CHECK = 16, TRIAL_MIN = 128 };
+enum { ADAPT_WINDOW = 512, PROBE_MIN = 4, PROBE_MAX = 256, PROBE_CHECK = 16, TRIAL_MIN = 32 };
 #define TRIAL_MARGIN 1.5
 #define TRIAL_FAR 3.0
 
