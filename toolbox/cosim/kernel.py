@@ -60,9 +60,10 @@ CALIBRATION_STEPS = 64
 #: how long a waiting thread spins before it sleeps [ns] (kernel.c ``spin_ns``;
 #: docs/cosim.md, "Speed")
 SPIN_NS = 50_000
-#: threads=None: two, measured faster than one on the 2-core machine when it is not loaded
-#: (the kernel itself goes back to one thread where the load makes two slower), and what
-#: ecos, the fastest peer, does by default (docs/cosim.md, "Speed")
+#: threads=None: two. Measured on the 2-core machine: 1.7x faster than one where the
+#: second core was free; where other work held it, the kernel's switching to one thread
+#: kept the default within -11 % to +14 % of one thread (noise of the same order); and it
+#: is what ecos, the fastest peer, does by default (docs/cosim.md, "Speed")
 DEFAULT_THREADS = 2
 
 _P = ctypes.POINTER
@@ -523,7 +524,9 @@ def simulate(diagram, duration, t0=0.0, ordering=None, time_grid="nanoseconds", 
         the calling thread and a second one by their measured cost (longest first, each to
         the less loaded thread). The traces, errors and last completed point are the same
         bits with 1 or 2 (every FMU sees the same calls in the same order; docs/cosim.md,
-        "Speed"). None: :data:`DEFAULT_THREADS`.
+        "Speed"). Window by window the kernel runs on one thread instead when that is
+        faster (a loaded machine). None: :data:`DEFAULT_THREADS`, 2: faster where a
+        second core is free, about as fast as one thread where it is not (measured).
     split : dict, optional
         FMU block name -> 0 (the calling thread) or 1 (the second thread), for every FMU
         block: this split instead of the timed one, and two threads at every step after
