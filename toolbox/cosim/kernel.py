@@ -60,10 +60,11 @@ CALIBRATION_STEPS = 64
 #: how long a waiting thread spins before it sleeps [ns] (kernel.c ``spin_ns``;
 #: docs/cosim.md, "Speed")
 SPIN_NS = 50_000
-#: threads=None: two. Measured on the 2-core machine: 1.7x faster than one where the
-#: second core was free; where other work held it, the kernel's switching to one thread
-#: kept the default within -11 % to +14 % of one thread (noise of the same order); and it
-#: is what ecos, the fastest peer, does by default (docs/cosim.md, "Speed")
+#: threads=None: two. Measured on the 2-core machine: two threads at every step were 1.4x
+#: to 1.7x faster than one where the second core was free, 2x slower where other work
+#: held it; the default's switching kept it within -11 % to +14 % of one thread in every
+#: run (it does not yet take all of the gain of an idle machine); and it is what ecos, the
+#: fastest peer, does by default (docs/cosim.md, "Speed")
 DEFAULT_THREADS = 2
 
 _P = ctypes.POINTER
@@ -525,8 +526,8 @@ def simulate(diagram, duration, t0=0.0, ordering=None, time_grid="nanoseconds", 
         the less loaded thread). The traces, errors and last completed point are the same
         bits with 1 or 2 (every FMU sees the same calls in the same order; docs/cosim.md,
         "Speed"). Window by window the kernel runs on one thread instead when that is
-        faster (a loaded machine). None: :data:`DEFAULT_THREADS`, 2: faster where a
-        second core is free, about as fast as one thread where it is not (measured).
+        faster (a loaded machine). None: :data:`DEFAULT_THREADS` (2: never measured
+        much slower than one thread, faster where a second core is free).
     split : dict, optional
         FMU block name -> 0 (the calling thread) or 1 (the second thread), for every FMU
         block: this split instead of the timed one, and two threads at every step after
