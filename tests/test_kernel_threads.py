@@ -115,7 +115,7 @@ def test_an_fmu_that_fails_or_ends_the_run_mid_run(mixers, fmi, parameters, reas
 
 
 @pytest.mark.parametrize("threads, split, match", [
-    (3, None, r"threads: expected 1 or 2 \(or None for the default, 2\), found 3"),
+    (3, None, r"threads: expected 1 or 2 \(or None for the default, 1\), found 3"),
     (True, None, "threads: expected 1 or 2"),
     ("2", None, "threads: expected 1 or 2"),
     (2, {"master": 1}, r"split: expected a dict of every FMU block \['master'"),

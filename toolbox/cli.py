@@ -76,9 +76,10 @@ def build_parser():
                    help="master running FILE.ssp: the compiled kernel (default: kernel) or the "
                         "fmpy reference master (which also carries String signals)")
     c.add_argument("--threads", type=int, choices=[1, 2], default=None,
-                   help="threads of the kernel stepping the FMUs within each step (default: 2 "
-                        "when the process may use two CPUs and the diagram has two FMUs); the "
-                        "traces are the same bits; see docs/cosim.md, \"Speed\"")
+                   help="threads of the kernel stepping the FMUs within each step (default: 1; "
+                        "2 takes a second core where the process may use two CPUs and the "
+                        "diagram has two FMUs); the traces are the same bits; see "
+                        "docs/cosim.md, \"Speed\"")
     c.add_argument("--out", default="out/cosim", metavar="DIR",
                    help="folder for traces, plots and summary.json (default: out/cosim)")
 

@@ -1,7 +1,7 @@
 """``tics bench cosim``: the seven-FMU teleoperation loop, 15 s at 1 kHz, four masters.
 
 * our compiled kernel (:mod:`toolbox.cosim.kernel`: one C call per run), on one thread,
-  on two (``threads=2``, the default: the FMUs split over two threads within each step,
+  on two (``threads=2``: the FMUs split over two threads within each step,
   window by window on one or two threads, whichever is faster under the load), and on two
   at every step (the split of a first run forced: what the switching avoids under load);
 * ecos (ecospy) on the SSP archive exported from the same diagram (skipped, with a message,
@@ -53,8 +53,7 @@ from toolbox.systems.teleop import teleop_diagram
 DURATION_S = 15.0
 #: the peer-to-kernel ratio the loop is built for (docs/benchmarks.md)
 TARGET_RATIO_ECOS = 10.0
-#: the kernel's configurations, in the order each repeat runs them: one thread, two (the
-#: default: each window of steps on one or two, whichever is faster under the load), and
+#: the kernel's configurations, in the order each repeat runs them: one thread (the default), two (``threads=2``: each window of steps on one or two, whichever is faster under the load), and
 #: two at every step (the timed split of a first run, forced: what the switching avoids)
 KERNELS = ("kernel_1_thread", "kernel_2_threads", "kernel_2_threads_always")
 

@@ -60,12 +60,13 @@ CALIBRATION_STEPS = 64
 #: how long a waiting thread spins before it sleeps [ns] (kernel.c ``spin_ns``;
 #: docs/cosim.md, "Speed")
 SPIN_NS = 50_000
-#: threads=None: two. Measured on the 2-core machine: two threads at every step were 1.4x
-#: to 1.7x faster than one where the second core was free, 2x slower where other work
-#: held it; the default's switching kept it within -11 % to +14 % of one thread in every
-#: run (it does not yet take all of the gain of an idle machine); and it is what ecos, the
-#: fastest peer, does by default (docs/cosim.md, "Speed")
-DEFAULT_THREADS = 2
+#: threads=None: one. Measured on the 2-core machine (docs/cosim.md, "Speed"): two threads
+#: at every step were 1.4x to 1.7x faster than one where the second core was free, 2x
+#: slower where other work held it; threads=2 with its switching stayed within -11 % to
+#: +14 % of one thread, but in the one run on an idle machine it did not take that gain
+#: (8.34 against 8.45 us/step). Nothing measured makes two the better default, and two
+#: threads per run oversubscribe the cores of parallel sweeps and test workers.
+DEFAULT_THREADS = 1
 
 _P = ctypes.POINTER
 _c_int_p, _c_uint_p, _c_double_p = _P(ctypes.c_int), _P(ctypes.c_uint), _P(ctypes.c_double)
@@ -526,8 +527,9 @@ def simulate(diagram, duration, t0=0.0, ordering=None, time_grid="nanoseconds", 
         the less loaded thread). The traces, errors and last completed point are the same
         bits with 1 or 2 (every FMU sees the same calls in the same order; docs/cosim.md,
         "Speed"). Window by window the kernel runs on one thread instead when that is
-        faster (a loaded machine). None: :data:`DEFAULT_THREADS` (2: never measured
-        much slower than one thread, faster where a second core is free).
+        faster (a loaded machine). None: :data:`DEFAULT_THREADS` (1: the switching was
+        never measured faster than one thread as a default; ask for 2 where a core is
+        free).
     split : dict, optional
         FMU block name -> 0 (the calling thread) or 1 (the second thread), for every FMU
         block: this split instead of the timed one, and two threads at every step after
