@@ -125,3 +125,11 @@ def test_fmpy_compile_rebuilds_from_sources(tmp_path, fmi, monkeypatch):
     b = fmpy.simulate_fmu(str(H.fmu_path("encoder", fmi)), **kw)
     np.testing.assert_array_equal(a["counts"], b["counts"])
     assert len(np.unique(a["counts"])) > 50
+
+
+def test_a_cached_build_is_copied_not_compiled_again(tmp_path, monkeypatch):
+    cached = fmi_build.build_fmu("encoder", "2")            # the build cache's own
+    monkeypatch.setattr(fmi_build, "_compile", lambda *a: pytest.fail("compiled again"))
+    copy = fmi_build.build_fmu("encoder", "2", tmp_path)
+    assert copy.rebuilt and copy.path.read_bytes() == cached.path.read_bytes()
+    assert not fmi_build.build_fmu("encoder", "2", tmp_path).rebuilt

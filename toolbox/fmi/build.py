@@ -216,7 +216,9 @@ def build_fmu(model, fmi="2", out=None, force=False, start_values=None, filename
     fmi : {"2", "3"}
         FMI version.
     out : str or path, optional
-        Output folder (default :func:`default_fmu_dir`, the build cache's ``fmus/``).
+        Output folder (default :func:`default_fmu_dir`, the build cache's ``fmus/``). A
+        model's FMU for another folder is built in the cache (when not there yet) and
+        copied: the same bytes, one compilation for every folder.
     force : bool
         Rebuild even when up to date.
     start_values : dict, optional
@@ -243,6 +245,9 @@ def build_fmu(model, fmi="2", out=None, force=False, start_values=None, filename
     path = out / (filename or fmu_filename(model, fmi))
     if not force and path.is_file() and cached_fmu_ok(path, files, digest, model, fmi):
         return BuildResult(path, False, time.perf_counter() - t0)
+    if not force and start_values is None and filename is None and \
+            _copied_from_cache(model, fmi, files, digest, path):
+        return BuildResult(path, True, time.perf_counter() - t0)
     path.parent.mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(path.parent)   # left by builds that were killed
     with tempfile.TemporaryDirectory(prefix=f".{model}.{os.getpid()}.", suffix=".partial",
@@ -250,6 +255,24 @@ def build_fmu(model, fmi="2", out=None, force=False, start_values=None, filename
         binary = _compile(model, fmi, files, cc, work)
     _write_zip(path, files, binary, model, fmi, _comment(digest, binary))
     return BuildResult(path, True, time.perf_counter() - t0)
+
+
+def _copied_from_cache(model, fmi, files, digest, path):
+    """Put the build cache's FMU of ``model`` at ``path`` (another folder), building it in
+    the cache first when it is missing there: one compilation serves every folder a model
+    is built into. False when ``path`` is the cache's own file or the cache cannot be
+    written (the caller then compiles into ``path``)."""
+    cached = default_fmu_dir() / fmu_filename(model, fmi)
+    if cached.resolve() == path.resolve():
+        return False
+    try:
+        if not (cached.is_file() and cached_fmu_ok(cached, files, digest, model, fmi)):
+            build_fmu(model, fmi)
+        with atomic_path(path) as tmp:
+            shutil.copyfile(cached, tmp)
+    except OSError:
+        return False
+    return cached_fmu_ok(path, files, digest, model, fmi)
 
 
 def tics_build_of(path):
