@@ -32,16 +32,29 @@ from toolbox.errors import UserError
 
 
 # ----------------------------------------------------------------------------- FMU
+#: model descriptions read in this process, by the file's identity and state (a study
+#: builds the same diagram's blocks many times; a file that changes is read again)
+_DESCRIPTIONS = {}
+
+
 def _read_description(path):
     import fmpy
 
     path = Path(path)
     if not path.is_file():
         raise UserError(f"FMU {path}: no such file")
+    st = path.stat()
+    key = (str(path.resolve()), st.st_ino, st.st_size, st.st_mtime_ns)
+    if key in _DESCRIPTIONS:
+        return _DESCRIPTIONS[key]
     try:
-        return fmpy.read_model_description(str(path))
+        md = fmpy.read_model_description(str(path))
     except Exception as exc:  # noqa: BLE001 - fmpy raises many types for a bad archive
         raise UserError(f"FMU {path}: cannot read its modelDescription.xml: {exc}") from None
+    if len(_DESCRIPTIONS) >= 256:
+        _DESCRIPTIONS.clear()
+    _DESCRIPTIONS[key] = md
+    return md
 
 
 #: FMI 3 type names -> the port type the masters carry them as

@@ -89,18 +89,32 @@ def _check_fmi(fmi):
     return fmi
 
 
+#: generated sources by (model, FMI version, start values): the package's model specs and
+#: runtime do not change while a process runs, and the up-to-date check of every
+#: build_fmu call (every diagram a study builds) needs them
+_SOURCES = {}
+
+
 def generate_sources(model, fmi="2", start_values=None):
     """Everything that goes into the FMU except the binary.
 
     ``start_values`` (parameter name -> value) replaces the defaults of those parameters
-    (see :func:`toolbox.fmi.interface.with_start_values`).
+    (see :func:`toolbox.fmi.interface.with_start_values`). Generated once per process for
+    each model, version and set of start values.
 
     Returns
     -------
     dict
-        Archive path -> text: ``modelDescription.xml`` and ``sources/*``.
+        Archive path -> text: ``modelDescription.xml`` and ``sources/*`` (a new dict).
     """
     fmi = _check_fmi(fmi)
+    key = (model, fmi, tuple(sorted(start_values.items())) if start_values else None)
+    if key not in _SOURCES:
+        _SOURCES[key] = _generate_sources(model, fmi, start_values)
+    return dict(_SOURCES[key])
+
+
+def _generate_sources(model, fmi, start_values):
     iface = load_interface(model)
     if start_values:
         iface = with_start_values(iface, start_values)
@@ -144,6 +158,11 @@ def _comment(digest, binary):
     return f"{digest} {hashlib.sha256(binary).hexdigest()}"
 
 
+#: archives that passed :func:`cached_fmu_ok` in this process, by path, inode, size,
+#: modification time and build hash: a file that is written again is checked again
+_CHECKED = set()
+
+
 def cached_fmu_ok(path, files, digest, model, fmi):
     """Whether the FMU at ``path`` is exactly what building ``files`` wrote.
 
@@ -154,6 +173,10 @@ def cached_fmu_ok(path, files, digest, model, fmi):
     """
     binary_name = f"binaries/{PLATFORM_DIR[fmi]}/{model}.so"
     try:
+        st = Path(path).stat()
+        seen = (str(Path(path).resolve()), st.st_ino, st.st_size, st.st_mtime_ns, digest)
+        if seen in _CHECKED:          # this very file, unchanged since it passed
+            return True
         with zipfile.ZipFile(path) as z:
             stored, _, binary_hash = z.comment.decode("ascii", "replace").partition(" ")
             if stored != digest or len(binary_hash) != 64:
@@ -163,7 +186,10 @@ def cached_fmu_ok(path, files, digest, model, fmi):
             for name, text in files.items():
                 if z.read(name) != text.encode():
                     return False
-            return hashlib.sha256(z.read(binary_name)).hexdigest() == binary_hash
+            ok = hashlib.sha256(z.read(binary_name)).hexdigest() == binary_hash
+        if ok:
+            _CHECKED.add(seen)
+        return ok
     except Exception:   # noqa: BLE001 - zipfile, zlib and OS errors all mean "damaged"
         return False
 
