@@ -1,19 +1,30 @@
 """`tics predict` end to end: text and JSON output, exit codes, and the numbers against
-independent closed forms (first-order H2/l1 norms and a numpy Jacobian)."""
+independent closed forms (first-order H2/l1 norms and a numpy Jacobian).
 
+The command runs in this process (`toolbox.cli.main`, what the console script calls), so
+that each case does not pay for a new interpreter importing the numerical stack; a real
+`tics` process with bad input is tested in tests/test_fuzz_designs.py."""
+
+import contextlib
+import io
 import json
-import subprocess
-import sys
+import types
 
 import numpy as np
 import pytest
 
 from tests.test_operational_space import fk_phantom, num_jacobian
+from toolbox.cli import main
 
 
 def tics(*args):
-    return subprocess.run([sys.executable, "-m", "toolbox", *args], capture_output=True,
-                          text=True, timeout=120)
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(list(args))
+        except SystemExit as exc:          # argparse's usage errors
+            code = exc.code
+    return types.SimpleNamespace(returncode=code, stdout=out.getvalue(), stderr=err.getvalue())
 
 
 def test_predict_phantom_json_matches_closed_forms():
