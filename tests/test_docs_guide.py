@@ -7,14 +7,19 @@ other expected line must appear, in order, in the real output with the same word
 equal within the block's tolerance.
 """
 
+import contextlib
+import io
 import math
+import os
 import re
+import runpy
 import shlex
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from toolbox.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"
@@ -47,16 +52,36 @@ def transcripts(page):
     return out
 
 
+def in_process(words):
+    """Run ``tics ARGS`` (the console script's ``main``) or ``python SCRIPT ARGS`` in this
+    process, from the repository root: ``(exit code, stdout, stderr)``. A new interpreter
+    per transcript line would mostly time the import of the numerical stack."""
+    out, err = io.StringIO(), io.StringIO()
+    cwd, argv = os.getcwd(), sys.argv
+    os.chdir(ROOT)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                if words[0] == "tics":
+                    code = main(words[1:])
+                else:
+                    sys.argv = words[1:]
+                    runpy.run_path(words[1], run_name="__main__")
+                    code = 0
+            except SystemExit as exc:
+                code = exc.code if isinstance(exc.code, int) else 1
+    finally:
+        os.chdir(cwd)
+        sys.argv = argv
+    return code, out.getvalue(), err.getvalue()
+
+
 def run_command(cmd):
     words = shlex.split(cmd)
-    if words[0] == "tics":
-        words = [sys.executable, "-m", "toolbox", *words[1:]]
-    elif words[0] == "python":
-        words = [sys.executable, *words[1:]]
-    proc = subprocess.run(words, cwd=ROOT, capture_output=True, text=True, timeout=300,
-                          check=False)
-    assert proc.returncode == 0, f"{cmd}: exit {proc.returncode}\n{proc.stderr[-2000:]}"
-    return proc.stdout.splitlines()
+    assert words[0] in ("tics", "python"), cmd
+    code, stdout, stderr = in_process(words)
+    assert code == 0, f"{cmd}: exit {code}\n{stderr[-2000:]}"
+    return stdout.splitlines()
 
 
 def same_line(expected, actual):
@@ -100,12 +125,11 @@ def test_same_line_rejects_a_changed_number():
 def test_synthesis_page_examples_are_real(tmp_path):
     page = (DOCS / "synthesis.md").read_text()
     out = tmp_path / "x"
-    proc = subprocess.run(
-        [sys.executable, "-m", "toolbox", "synthesize", "phantom_premium", "--bandwidth-hz",
-         "20", "--max-delay-s", "0.02", "--out", str(out)],
-        cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    summary, wrote = proc.stdout.splitlines()[:2]
+    code, stdout, stderr = in_process(
+        ["tics", "synthesize", "phantom_premium", "--bandwidth-hz", "20", "--max-delay-s",
+         "0.02", "--out", str(out)])
+    assert code == 0, stderr[-2000:]
+    summary, wrote = stdout.splitlines()[:2]
     assert summary in page
     assert wrote.replace(str(out), "/tmp/x") in page          # names the filter FMU too
     report = (out / "report.md").read_text().splitlines()
@@ -113,12 +137,11 @@ def test_synthesis_page_examples_are_real(tmp_path):
     assert len(table) == 4 and all(ln in page for ln in table)
 
     bad = tmp_path / "infeasible"
-    proc = subprocess.run(
-        [sys.executable, "-m", "toolbox", "synthesize", "phantom_premium", "--objective",
-         "delay", "--bandwidth-hz", "20", "--max-noise", "0.0002", "--out", str(bad)],
-        cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
-    assert proc.returncode == 2
-    message = proc.stderr.strip().replace(str(bad), "/tmp/infeasible")
+    code, _, stderr = in_process(
+        ["tics", "synthesize", "phantom_premium", "--objective", "delay", "--bandwidth-hz",
+         "20", "--max-noise", "0.0002", "--out", str(bad)])
+    assert code == 2
+    message = stderr.strip().replace(str(bad), "/tmp/infeasible")
     assert message in page
     conflicts = [ln for ln in (bad / "report.md").read_text().splitlines()
                  if ln.startswith("| bandwidth") or ln.startswith("| noise")]
