@@ -23,10 +23,10 @@ def test_every_fmu_validates_without_problems(fmi):
     for model in H.MODELS:
         path = H.fmu_path(model, fmi)
         assert validate_fmu(str(path)) == [], path
-        # the command-line validator as a user runs it
-        proc = subprocess.run([sys.executable, "-m", "fmpy.cli", "validate", str(path)],
-                              capture_output=True, text=True)
-        assert proc.returncode == 0 and "No problems found" in proc.stdout
+    # the command-line validator as a user runs it (the same validate_fmu, once per version)
+    proc = subprocess.run([sys.executable, "-m", "fmpy.cli", "validate",
+                           str(H.fmu_path(H.MODELS[-1], fmi))], capture_output=True, text=True)
+    assert proc.returncode == 0 and "No problems found" in proc.stdout
 
 
 @pytest.mark.parametrize("fmi,platform", [("2", "linux64"), ("3", "x86_64-linux")])
