@@ -8,7 +8,8 @@ STAMP_TEST := $(VENV)/.installed-test
 .PHONY: demo test fuzz install clean browser tbb
 
 # The installer: uv (from PyPI, into the venv) resolves and downloads in parallel, 20 s
-# against pip's 70 s for the test extra on the 2-core CI machine; pip does the same install
+# against pip's 70 s for the test extra (measured in a fresh venv on the project's 2-core
+# machine); pip does the same install
 # where uv cannot be had.
 INSTALL = { $(VENV)/bin/uv pip install --quiet --python $(PY) $(1) || $(PY) -m pip install --quiet $(1); }
 

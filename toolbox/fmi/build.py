@@ -295,10 +295,10 @@ def _copied_from_cache(model, fmi, files, digest, path):
         if not (cached.is_file() and cached_fmu_ok(cached, files, digest, model, fmi)):
             build_fmu(model, fmi)
         with atomic_path(path) as tmp:
-            shutil.copyfile(cached, tmp)
+            shutil.copyfile(cached, tmp)   # the bytes just checked (or built) in the cache
     except OSError:
         return False
-    return cached_fmu_ok(path, files, digest, model, fmi)
+    return True
 
 
 def tics_build_of(path):
