@@ -27,10 +27,15 @@ reported (ecos from one recorded run), and the kernel's two-thread traces must e
 one-thread traces bit for bit.
 
 The floor: ``model_us_per_step`` is the sum over the seven FMUs of each one stepped alone on
-the inputs it saw in the loop (:func:`toolbox.bench.fmu_floor.floor`, which checks that the
+the inputs it saw in the loop (:class:`toolbox.bench.fmu_floor.Floor`, which checks that the
 replayed outputs equal the loop's traces), i.e. the FMUs' own code, which every master pays
-on one thread; a master's overhead is its time minus it. ``model_us_per_step_2_threads`` is
-the larger of the two threads' sums under the kernel's split: two threads at best.
+on one thread; ``model_us_per_step_2_threads`` is the larger of the two threads' sums under
+the kernel's split: two threads at best. The floor is timed in every repeat right after each
+peer, so that each peer's time is split, in the same conditions, into the FMUs' code and the
+peer's own work (``overhead_us_per_step``, median over the repeats), and ``ceiling_ratio``
+(median of peer / floor) and ``ceiling_ratio_2_threads`` (peer / the larger thread's sum)
+are the ratios a master with no work of its own would reach against that peer: the FMUs'
+code is in every master's time, so no master can beat them.
 """
 
 import contextlib
@@ -108,6 +113,18 @@ def _agreement(d, path, have_ecos, ours, two):
     return out
 
 
+def _larger_thread(by_block, split):
+    """Two threads at best: the larger of the two threads' sums of the FMUs alone."""
+    return max(sum(by_block[b] for b in lane) for lane in split)
+
+
+def _floor_summary(runs, n):
+    """Median per FMU [us per step] over the floor's repeats (block -> wall seconds)."""
+    by_block = {b: statistics.median(r[b] for r in runs) / n * 1e6 for b in runs[0]}
+    return {"us_per_step": statistics.median(sum(r.values()) for r in runs) / n * 1e6,
+            "us_per_step_by_block": by_block}
+
+
 def _summary(values, n):
     """Median and [min, max] of run times in us per step."""
     us = [v / n * 1e6 for v in values]
@@ -137,7 +154,9 @@ def bench(repeats=5):
         peers = _peers(d, path, have_ecos, one_cpu)
         if "ecos_1_cpu" in peers:
             peers["ecos_1_cpu"]()           # load ecospy in the one-CPU process
+        replay = fmu_floor.Floor(d, DURATION_S, f"{tmp}/floor")
         walls = {name: [] for name in peers}
+        floors, floor_seq = {name: [] for name in peers}, []
         kernel_walls = {(k, name): [] for k in KERNELS for name in peers}
         for _ in range(repeats):
             loads.append(_load())
@@ -147,11 +166,14 @@ def bench(repeats=5):
                     runs[k].append(res)
                     kernel_walls[k, name].append(res.info["wall_s"])
                 walls[name].append(run())
+                floors[name].append(replay.time())
+                floor_seq.append(floors[name][-1])     # in the order of runs[k]
         agreement = _agreement(d, path, have_ecos, runs["kernel_1_thread"][0],
                                options["kernel_2_threads_always"])
-    floor = fmu_floor.floor(d, DURATION_S, repeats=3)
     one = runs["kernel_1_thread"][0]
     n = one.info["steps"]
+    floor = _floor_summary(floor_seq, n)
+    split = runs["kernel_2_threads_always"][-1].info.get("split")
     result = {
         "benchmark": "cosim", "design": design.name, "fmus": len(d.blocks),
         "connections": len(d.connections), "traces": len(d.traces), "steps": n,
@@ -161,7 +183,7 @@ def bench(repeats=5):
             np.array_equal(one[t], runs[k][0][t]) for k in KERNELS for t in d.traces),
         "model_us_per_step": floor["us_per_step"],
         "model_us_per_step_by_block": floor["us_per_step_by_block"],
-        "model_replay_identical": floor["identical"],
+        "model_replay_identical": replay.identical,
         "peers": {},
         "target_ratio_ecos": TARGET_RATIO_ECOS,
     }
@@ -171,7 +193,12 @@ def bench(repeats=5):
         result["kernels"][k] = {
             "us_per_step": med, "us_per_step_range": spread,
             "setup_s": statistics.median(r.info["setup_s"] for r in runs[k]),
-            "overhead_us_per_step": med - result["model_us_per_step"],
+            # against the floor of its own thread count, timed in the same repeat
+            "overhead_us_per_step": statistics.median(
+                (r.info["wall_s"] - (_larger_thread(f, r.info["split"])
+                                     if r.info.get("split") and k != "kernel_1_thread"
+                                     else sum(f.values()))) / n * 1e6
+                for r, f in zip(runs[k], floor_seq)),
             "two_thread_steps": statistics.median(r.info["two_thread_steps"] / n
                                                   for r in runs[k]),
             "split": last.get("split"),
@@ -180,7 +207,13 @@ def bench(repeats=5):
         med, spread = _summary(walls[name], n)
         result["peers"][name] = {
             "us_per_step": med, "us_per_step_range": spread,
-            "overhead_us_per_step": med - result["model_us_per_step"],
+            "overhead_us_per_step": statistics.median(
+                (w - sum(f.values())) / n * 1e6 for w, f in zip(walls[name], floors[name])),
+            "ceiling_ratio": statistics.median(
+                w / sum(f.values()) for w, f in zip(walls[name], floors[name])),
+            "ceiling_ratio_2_threads": statistics.median(
+                w / _larger_thread(f, split) for w, f in zip(walls[name], floors[name]))
+            if split else None,
             "ordering": "jacobi" if name in ("libcosim", "fmpy") else
             "jacobi-refresh, accumulated",
         }
@@ -190,11 +223,8 @@ def bench(repeats=5):
             ratios = [p / w for p, w in zip(walls[name], kernel_walls[k, name])]
             result["peers"][name][f"ratio_to_{k}"] = statistics.median(ratios)
             result["peers"][name][f"ratio_to_{k}_range"] = [min(ratios), max(ratios)]
-    split = result["kernels"]["kernel_2_threads_always"]["split"]
     by_block = result["model_us_per_step_by_block"]
-    # two threads at best: the larger of the two threads' sums of the FMUs alone
-    result["model_us_per_step_2_threads"] = max(
-        sum(by_block[b] for b in lane) for lane in split) if split else None
+    result["model_us_per_step_2_threads"] = _larger_thread(by_block, split) if split else None
     result["bench_wall_s"] = time.perf_counter() - t0
     return result
 
@@ -235,6 +265,9 @@ def format_result(r):
                      "Debian's libtbb12, `make tbb`)")
     for name, p in r["peers"].items():
         target = f", target >= {r['target_ratio_ecos']:g}x" if name == "ecos" else ""
+        ceiling = f"{p['ceiling_ratio']:.1f}x on one thread"
+        if p["ceiling_ratio_2_threads"] is not None:
+            ceiling += f", {p['ceiling_ratio_2_threads']:.1f}x on the two threads' split"
         source = " (our SSP export)" if name in ("ecos", "libcosim") else \
             " (our SSP export, pinned to one CPU)" if name == "ecos_1_cpu" else ""
         lines.append(
@@ -246,4 +279,10 @@ def format_result(r):
                 f"    = {p[f'ratio_to_{k}']:.1f}x the {k.replace('_', ' ')} "
                 f"[{p[f'ratio_to_{k}_range'][0]:.1f}, {p[f'ratio_to_{k}_range'][1]:.1f}]"
                 f"{target}")
+        lines.append(f"    its own work {p['overhead_us_per_step']:.2f} us/step (its time minus "
+                     f"the floor in the same repeat); ceiling for any master: {ceiling}")
+    lines.append("  own work of the kernel (its time minus the floor of its thread count, same "
+                 "repeat): " + ", ".join(
+                     f"{labels[k].strip()} {v['overhead_us_per_step']:.2f}"
+                     for k, v in r["kernels"].items()) + " us/step")
     return "\n".join(lines)

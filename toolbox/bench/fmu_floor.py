@@ -239,6 +239,41 @@ def _callgrind_total(path):
     raise UserError(f"{path}: no instruction total in the callgrind output")
 
 
+class Floor:
+    """The FMUs of a diagram, each ready to step alone on the inputs it saw in the loop.
+
+    Parameters
+    ----------
+    diagram : toolbox.cosim.diagram.Diagram
+    duration : float
+        Simulated time [s].
+    workdir : str
+        Folder for the extracted FMUs (the caller removes it).
+
+    Attributes
+    ----------
+    steps : int
+        Communication steps of one replay.
+    identical : bool
+        Every replay so far gave the loop's outputs to the bit.
+    """
+
+    def __init__(self, diagram, duration, workdir):
+        self._loop, self.steps, self._alone = _prepare(diagram, duration, workdir)
+        self.identical = True
+
+    def time(self):
+        """One replay of every FMU: block name -> wall seconds of its stepping."""
+        walls = {}
+        for name, a in self._alone.items():
+            walls[name], got = a.run()
+            for p in a.rout + a.iout:
+                ref = f"{name}.{p}"
+                if ref in self._loop.names:
+                    self.identical &= bool(np.array_equal(got[p], self._loop[ref]))
+        return walls
+
+
 def floor(diagram, duration, repeats=5):
     """Time each FMU of ``diagram`` alone on the inputs it sees in the loop.
 
@@ -257,26 +292,18 @@ def floor(diagram, duration, repeats=5):
         ``spread_us_per_step`` (sum of each FMU's min and max), ``steps``, and
         ``identical`` (the replayed outputs equal the loop's traces to the bit).
     """
-    by_block, low, high, identical = {}, 0.0, 0.0, True
     workdir = tempfile.mkdtemp(prefix="tics-floor-")
     try:
-        run, n, alone = _prepare(diagram, duration, workdir)
-        for name, a in alone.items():
-            walls = []
-            for _ in range(repeats):
-                wall, got = a.run()
-                walls.append(wall)
-            for p in a.rout + a.iout:
-                ref = f"{name}.{p}"
-                if ref in run.names:
-                    identical &= bool(np.array_equal(got[p], run[ref]))
-            by_block[name] = statistics.median(walls) / n * 1e6
-            low += min(walls) / n * 1e6
-            high += max(walls) / n * 1e6
+        replay = Floor(diagram, duration, workdir)
+        runs = [replay.time() for _ in range(repeats)]
     finally:
         shutil.rmtree(workdir, ignore_errors=True)
+    n = replay.steps
+    by_block = {name: statistics.median(r[name] for r in runs) / n * 1e6 for name in runs[0]}
+    low = sum(min(r[name] for r in runs) for name in runs[0]) / n * 1e6
+    high = sum(max(r[name] for r in runs) for name in runs[0]) / n * 1e6
     return {"us_per_step": sum(by_block.values()), "us_per_step_by_block": by_block,
-            "spread_us_per_step": (low, high), "steps": n, "identical": identical}
+            "spread_us_per_step": (low, high), "steps": n, "identical": replay.identical}
 
 
 def main(argv=None):
