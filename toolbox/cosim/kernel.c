@@ -120,6 +120,7 @@ typedef struct {
     double *cost_out;              /* written: seconds per step of each FMU, timed */
     int *threads_out;              /* written: the threads the run used */
     long *two_thread_steps;        /* written: the steps run on two threads */
+    int *ended_by;                 /* written: the FMU that ended the run (return 2), or -1 */
 } tics_plan;
 
 typedef struct {
@@ -619,15 +620,16 @@ static int spec_read(const tics_plan *p, int b, spec_t *s, const double *U, doub
     } while (0)
 
 /* why an FMU ended the run: its log message, and fmi2Terminated when it says so */
-static void stop_reason(const tics_plan *p, int i, fmu_t *f, double t, const char *msg,
-                        int discarded, char *err, int errlen)
+/* the reason an FMU gives for ending the run (its last message, else what it did); which
+ * FMU it was goes to plan->ended_by, so the caller never parses this text */
+static void stop_reason(fmu_t *f, const char *msg, int discarded, char *err, int errlen)
 {
     fmi2Boolean terminated = fmi2False;
     if (f->fmi == 2 && f->bool_status2)
         f->bool_status2(f->c, fmi2Terminated, &terminated);
     const char *what = discarded ? "the FMU discarded the step" : "terminateSimulation";
-    snprintf(err, (size_t)errlen, "%s ended the simulation at t = %.17g s: %s%s", p->name[i],
-             t, msg[0] ? msg : what, terminated ? " (fmi2Terminated)" : "");
+    snprintf(err, (size_t)errlen, "%s%s", msg[0] ? msg : what,
+             terminated ? " (fmi2Terminated)" : "");
 }
 
 /* ---------------------------------------------------------------- lanes: one step's FMU work */
@@ -648,6 +650,7 @@ typedef struct {
     long key;                      /* first failure of the last step, KEY_NONE */
     int rc;                        /* its return code: 1 error, 2 the FMU ended the run */
     int stop;                      /* lowest FMU index asking to end the run, -1 */
+    int ended;                     /* with rc 2: the FMU that discarded the step */
     char err[1024];
 } lane_t;
 
@@ -716,7 +719,8 @@ static void lane_step(run_t *r, lane_t *L, long k)
         }
         s = fmu_step(&r->fmu[i], t, h, &terminate);
         if (s == fmi2Discard) {
-            stop_reason(p, i, &r->fmu[i], t, r->env[i].message, 1, L->err, sizeof L->err);
+            stop_reason(&r->fmu[i], r->env[i].message, 1, L->err, sizeof L->err);
+            L->ended = i;
             L->rc = 2;
             L->key = lane_key(r, PH_FMU_STEP, i);
             return;
@@ -989,6 +993,7 @@ int tics_run(const tics_plan *p, double *trace, long *done_steps, char *err, int
     *done_steps = 0;
     *p->threads_out = 1;
     *p->two_thread_steps = 0;
+    *p->ended_by = -1;
     for (int k = 0; k < p->n_fmu; k++)
         for (int type = 0; type < N_TYPES; type++) {
             int sizes[2] = {p->in_off[type][k + 1] - p->in_off[type][k],
@@ -1107,6 +1112,8 @@ int tics_run(const tics_plan *p, double *trace, long *done_steps, char *err, int
             if (failed) {
                 snprintf(err, (size_t)errlen, "%s", failed->err);
                 rc = failed->rc;
+                if (rc == 2)
+                    *p->ended_by = failed->ended;
                 goto done;
             }
             *p->two_thread_steps += adapt.mode;
@@ -1143,7 +1150,8 @@ int tics_run(const tics_plan *p, double *trace, long *done_steps, char *err, int
         record(p, Y, U, trace + (size_t)(k + 1) * (size_t)p->n_trace);
         *done_steps = k + 1;
         if (stop >= 0) {
-            stop_reason(p, stop, &fmu[stop], t, env[stop].message, 0, err, errlen);
+            stop_reason(&fmu[stop], env[stop].message, 0, err, errlen);
+            *p->ended_by = stop;
             rc = 2;
             goto done;
         }

@@ -36,6 +36,7 @@ import subprocess
 import tempfile
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -107,6 +108,7 @@ class _Plan(ctypes.Structure):
         ("threads", ctypes.c_int), ("calib_steps", ctypes.c_long), ("spin_ns", ctypes.c_long),
         ("force_lane", _c_int_p), ("lane_out", _c_int_p), ("cost_out", _c_double_p),
         ("threads_out", _c_int_p), ("two_thread_steps", _P(ctypes.c_long)),
+        ("ended_by", _c_int_p),
     ]
 
 
@@ -426,12 +428,14 @@ class _Compiled:
         self.cost_out = (ctypes.c_double * max(1, n_fmu))()
         self.threads_out = (ctypes.c_int * 1)()
         self.two_thread_steps = (ctypes.c_long * 1)()
+        self.ended_by = (ctypes.c_int * 1)()
         plan = self.plan
         plan.threads, plan.calib_steps, plan.spin_ns = n_threads, CALIBRATION_STEPS, SPIN_NS
         plan.lane_out = ctypes.cast(self.lane_out, _c_int_p)
         plan.cost_out = ctypes.cast(self.cost_out, _c_double_p)
         plan.threads_out = ctypes.cast(self.threads_out, _c_int_p)
         plan.two_thread_steps = ctypes.cast(self.two_thread_steps, _P(ctypes.c_long))
+        plan.ended_by = ctypes.cast(self.ended_by, _c_int_p)
         if lanes is not None:
             self.force_lane = _ints(lanes)
             plan.force_lane = ctypes.cast(self.force_lane, _c_int_p)
@@ -502,12 +506,11 @@ def check_threads(threads, n_fmu):
     return 1 if cpus < 2 or n_fmu < 2 else int(threads)
 
 
-class _Stopped:
-    """What tics_run reported when an FMU ended the run."""
+class _Stopped(NamedTuple):
+    """The FMU block that ended the run (tics_run returned 2) and the reason it gave."""
 
-    def __init__(self, message):
-        block, _, rest = message.partition(" ended the simulation")
-        self.block, self.reason = block, rest.split(": ", 1)[-1] if ": " in rest else rest
+    block: str
+    reason: str
 
 
 def simulate(diagram, duration, t0=0.0, ordering=None, time_grid="nanoseconds", threads=None,
@@ -575,7 +578,7 @@ def simulate(diagram, duration, t0=0.0, ordering=None, time_grid="nanoseconds", 
     message = err.value.decode(errors="replace")
     if rc == 1:
         raise UserError(f"co-simulation of {diagram.name} failed: {message}")
-    stopped = _Stopped(message) if rc == 2 else None
+    stopped = _Stopped(fmu_names[compiled.ended_by[0]], message) if rc == 2 else None
     info = {"master": "kernel", "steps": done.value, "dt": diagram.dt, "wall_s": wall,
             "setup_s": t_setup, "ordering": ordering, "time_grid": time_grid,
             "threads": compiled.threads_out[0],
