@@ -699,19 +699,31 @@ static void lane_spec_failed(run_t *r, lane_t *L, int phase, int b, const char *
     L->key = lane_key(r, phase, b);
 }
 
+/* the calibration's clock: read only while the FMUs' costs are being timed */
+static inline double tic(const run_t *r)
+{
+    return r->cost ? now_s() : 0.0;
+}
+
+/* adds the time since t_start to FMU i's cost (i < 0: the in-process blocks') */
+static inline void toc(run_t *r, int i, double t_start)
+{
+    if (r->cost)
+        *(i < 0 ? &r->cost_blocks : &r->cost[i]) += now_s() - t_start;
+}
+
 /* step k of one lane's FMUs (and blocks), in the one-thread order; stops at the first
  * failure, which it leaves in L */
 static void lane_step(run_t *r, lane_t *L, long k)
 {
     const tics_plan *p = r->p;
-    double t = p->times[k], h = p->steps[k], t_start = 0.0;
+    double t = p->times[k], h = p->steps[k], t_start;
     int terminate = 0;
     L->key = KEY_NONE;
     L->stop = -1;
     for (int j = 0; j < L->n; j++) {
         int i = L->idx[j];
-        if (r->cost)
-            t_start = now_s();
+        t_start = tic(r);
         int s = push_fmu(p, i, &r->fmu[i], r->U, &L->buf, L->vals);
         if (s > fmi2Warning) {
             lane_fmu_failed(r, L, PH_FMU_STEP, i, "setting inputs", s, t);
@@ -731,12 +743,10 @@ static void lane_step(run_t *r, lane_t *L, long k)
         }
         if (terminate && L->stop < 0)
             L->stop = i;
-        if (r->cost)
-            r->cost[i] += now_s() - t_start;
+        toc(r, i, t_start);
     }
     if (L->blocks) {
-        if (r->cost)
-            t_start = now_s();
+        t_start = tic(r);
         for (int b = 0; b < p->n_ss; b++)
             ss_step(p, b, r->U, r->ssx + r->ss_x_off[b], r->held + p->ss_io_off[b], r->scratch);
         for (int b = 0; b < p->n_fn; b++)
@@ -744,25 +754,21 @@ static void lane_step(run_t *r, lane_t *L, long k)
                 lane_spec_failed(r, L, PH_SPEC_STEP, b, "the state update", t);
                 return;
             }
-        if (r->cost)
-            r->cost_blocks += now_s() - t_start;
+        toc(r, -1, t_start);
     }
     t = p->times[k + 1];
     for (int j = 0; j < L->n; j++) {
         int i = L->idx[j];
-        if (r->cost)
-            t_start = now_s();
+        t_start = tic(r);
         int s = read_fmu(p, i, &r->fmu[i], r->Y, &L->buf, L->vals);
         if (s > fmi2Warning) {
             lane_fmu_failed(r, L, PH_FMU_READ, i, "getting outputs", s, t);
             return;
         }
-        if (r->cost)
-            r->cost[i] += now_s() - t_start;
+        toc(r, i, t_start);
     }
     if (L->blocks) {
-        if (r->cost)
-            t_start = now_s();
+        t_start = tic(r);
         for (int b = 0; b < p->n_ss; b++)
             ss_read(p, b, r->Y, r->held + p->ss_io_off[b]);
         for (int b = 0; b < p->n_fn; b++)
@@ -770,8 +776,7 @@ static void lane_step(run_t *r, lane_t *L, long k)
                 lane_spec_failed(r, L, PH_SPEC_READ, b, "the outputs", t);
                 return;
             }
-        if (r->cost)
-            r->cost_blocks += now_s() - t_start;
+        toc(r, -1, t_start);
     }
 }
 
