@@ -53,3 +53,21 @@ def test_noise_is_drawn_only_when_some_scale_is_on():
     y = H.run_slave("encoder", u, DT, {"seed": 3})
     K = 2500 * 4 / (2 * np.pi)
     np.testing.assert_array_equal(y[:, 0], np.floor(K * u[:, 0]))
+
+
+def test_prepared_floor_times_each_fmu_and_detects_a_different_replay(tmp_path):
+    d = Diagram(DT, name="plant")
+    d.add(SourceBlock.from_function("src", [("tau", "N.m")],
+                                    lambda t: 1e-3 * np.sin(2 * np.pi * 2.3 * t)[:, None]))
+    d.add(FmuBlock.from_file("plant", H.fmu_path("joint_plant"), {"gravity_torque": 0.02}))
+    d.connect("src.tau", "plant.u")
+    d.trace("plant.q")
+    replay = fmu_floor.Floor(d, 0.2, str(tmp_path))
+    walls = [replay.time() for _ in range(2)]
+    assert replay.steps == 200 and replay.identical
+    assert all(set(w) == {"plant"} and w["plant"] > 0 for w in walls)
+    # the same replay against a loop trace that is one ulp off somewhere: not the loop's work
+    q = replay._loop["plant.q"]
+    q[100] = np.nextafter(q[100], np.inf)
+    replay.time()
+    assert not replay.identical
