@@ -35,9 +35,6 @@ numpy (``backend="numpy"``, the fallback without a C compiler)
 """
 
 import ctypes
-import os
-import subprocess
-import tempfile
 import time
 import warnings
 from pathlib import Path
@@ -46,7 +43,6 @@ import casadi as ca
 import numpy as np
 
 from toolbox.errors import UserError
-from toolbox.io import atomic_path, remove_stale_temporaries, write_text
 from toolbox.resources import cache_dir
 
 #: points per chunk: long enough that numpy's per-call overhead (about a microsecond) is
@@ -349,31 +345,15 @@ def loop_source(fn, vector_trig=False):
                                          **_sizes(angle_fn, core))
 
 
-def _record_path(library):
-    return library.with_name(library.name + ".sha256")
-
-
-def _cached_ok(library, digest):
-    """Whether ``library`` is what the build of ``digest`` wrote: its record holds the build
-    hash and the binary's own hash, as an FMU's archive comment does (a truncated or edited
-    binary would crash the loader instead of failing a check)."""
-    from toolbox.fmi.build import _comment
-
-    try:
-        return _record_path(library).read_text() == _comment(digest, library.read_bytes())
-    except OSError:
-        return False
-
-
 def compiled_library(fn, folder=None, vector_trig=True):
     """The shared object of :func:`loop_source` for ``fn``, compiled unless cached.
 
     The file is ``<name>-<hash>.so`` in ``folder`` (default ``batch/`` in the build cache,
     :func:`toolbox.resources.cache_dir`), the hash that of the source and the compiler
-    command (:mod:`toolbox.fmi.build`'s build hash and flags); next to it ``<file>.sha256``
-    records the build hash and the binary's SHA-256. A cached file is used only when both
-    match; otherwise it is rebuilt (written atomically, so a killed build leaves no half
-    file).
+    command (:mod:`toolbox.fmi.build`'s flags); next to it ``<file>.sha256`` records the
+    build hash and the binary's SHA-256. A cached file is used only when both match;
+    otherwise it is rebuilt (written atomically, so a killed build leaves no half file):
+    :func:`toolbox.fmi.compiled.shared_object`.
 
     Parameters
     ----------
@@ -393,53 +373,22 @@ def compiled_library(fn, folder=None, vector_trig=True):
     UserError
         No C compiler, or the compilation failed (with the compiler's message).
     """
-    from toolbox.fmi.build import CFLAGS, BuildResult, _build_hash, _comment, _compiler
+    from toolbox.fmi.build import CFLAGS
+    from toolbox.fmi.compiled import shared_object
 
     t0 = time.perf_counter()
-    cc = _compiler()
     folder = Path(folder) if folder is not None else cache_dir("batch")
     variants = [True, False] if vector_trig else [False]
     for vector in variants:
-        files = {"batch.c": loop_source(fn, vector)}
-        libs = ["-lmvec", "-lm"] if vector else ["-lm"]
-        command = [cc, *CFLAGS]
-        digest = _build_hash(files, [*command, *libs])
-        library = folder / f"{fn.name()}-{digest[:16]}.so"
-        if _cached_ok(library, digest):
-            return BuildResult(library, False, time.perf_counter() - t0)
         try:
-            data = _compile(files["batch.c"], command, libs, library, fn.name())
+            built = shared_object(fn.name(), loop_source(fn, vector), folder, CFLAGS,
+                                  ["-lmvec", "-lm"] if vector else ["-lm"],
+                                  what=f"the batch evaluation of {fn.name()!r}")
         except UserError:
             if vector == variants[-1]:
                 raise
             continue
-        with atomic_path(library) as tmp:
-            tmp.write_bytes(data)
-        write_text(_record_path(library), _comment(digest, data))
-        return BuildResult(library, True, time.perf_counter() - t0)
-
-
-def _compile(source_text, command, libs, library, name):
-    """The binary compiled from ``source_text`` in a temporary folder next to ``library``."""
-    folder = library.parent
-    folder.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(folder)        # left by builds that were killed
-    with tempfile.TemporaryDirectory(prefix=f".{library.name}.{os.getpid()}.",
-                                     suffix=".partial", dir=folder) as work:
-        source = Path(work) / "batch.c"
-        source.write_text(source_text)
-        binary = Path(work) / library.name
-        try:
-            proc = subprocess.run([*command, str(source), "-o", str(binary), *libs],
-                                  capture_output=True, text=True, check=False)
-        except OSError as exc:
-            raise UserError(f"cannot run the C compiler {command[0]}: {exc}") from None
-        if proc.returncode != 0:
-            message = " | ".join(s for s in proc.stderr.splitlines() if s.strip())[:2000]
-            raise UserError(f"compiling the batch evaluation of {name!r} failed: "
-                            f"{Path(command[0]).name} exited with status {proc.returncode}: "
-                            f"{message}")
-        return binary.read_bytes()
+        return type(built)(built.path, built.rebuilt, time.perf_counter() - t0)
 
 
 _P_DOUBLE, _P_LONG = ctypes.POINTER(ctypes.c_void_p), ctypes.POINTER(ctypes.c_long)

@@ -532,76 +532,27 @@ def _along_functions(m, compiled=True):
 
 def _compiled(functions, build=True):
     """``functions`` compiled into one shared object in ``cosim/`` of the build cache
-    (:func:`toolbox.resources.cache_dir`) and wrapped by :class:`_CFunction`, or None
-    without a C compiler (or, ``build`` False, when it is not built yet)."""
-    import hashlib
-    import os
-    import shutil
-    import subprocess
-    import tempfile
-    from pathlib import Path
+    (:func:`toolbox.fmi.compiled.shared_object`) and wrapped by
+    :class:`~toolbox.fmi.compiled.CFunction`, or None without a C compiler (or, ``build``
+    False, when it is not built yet)."""
+    import ctypes
 
-    from toolbox.io import atomic_path
+    from toolbox.errors import UserError
+    from toolbox.fmi.compiled import CFunction, shared_object
     from toolbox.resources import cache_dir
 
-    cc = shutil.which(os.environ.get("CC", "gcc"))
-    if cc is None:
-        return None
     gen = ca.CodeGenerator("along.c", {"with_header": False})
     for f in functions:
         gen.add(f)
-    text = gen.dump()
-    digest = hashlib.sha256((text + " ".join(_CFLAGS)).encode()).hexdigest()[:16]
-    path = cache_dir("cosim") / f"along-{digest}.so"
-    if not path.is_file() and not build:
+    try:
+        built = shared_object("along", gen.dump(), cache_dir("cosim"), _CFLAGS, build=build,
+                              what="the step and Jacobians along the motion")
+    except UserError:
         return None
-    if not path.is_file():
-        try:
-            with tempfile.TemporaryDirectory() as tmp, atomic_path(path) as out:
-                src = Path(tmp) / "along.c"
-                src.write_text(text)
-                # check=True: a failed build raises before the object is renamed into place
-                subprocess.run([cc, *_CFLAGS, str(src), "-o", str(out), "-lm"],
-                               capture_output=True, text=True, check=True)
-        except (OSError, subprocess.CalledProcessError):
-            return None
-    import ctypes
-
-    lib = ctypes.CDLL(str(path))
-    return [_CFunction(lib, f) for f in functions]
-
-
-class _CFunction:
-    """A CasADi-generated C function called with numpy arrays (dense inputs and outputs,
-    returned as arrays): no conversion through CasADi matrices per call."""
-
-    def __init__(self, lib, fn):
-        import ctypes
-
-        self._lib = lib                       # keeps the shared object loaded
-        self._f = getattr(lib, fn.name())
-        sizes = [ctypes.c_longlong() for _ in range(4)]
-        getattr(lib, fn.name() + "_work")(*[ctypes.byref(v) for v in sizes])
-        n_arg, n_res, n_iw, n_w = [max(1, v.value) for v in sizes]
-        dp = ctypes.POINTER(ctypes.c_double)
-        self._arg = (dp * n_arg)()
-        self._res = (dp * n_res)()
-        self._iw = (ctypes.c_longlong * n_iw)()
-        self._w = (ctypes.c_double * n_w)()
-        self._shapes = [fn.size_out(i) for i in range(fn.n_out())]
-        self._dp = dp
-
-    def __call__(self, *args):
-        ins = [np.ascontiguousarray(a, dtype=float) for a in args]
-        for i, a in enumerate(ins):
-            self._arg[i] = a.ctypes.data_as(self._dp)
-        # column-major outputs: an (cols, rows) C-ordered array, returned transposed
-        outs = [np.empty((c, r)) for r, c in self._shapes]
-        for i, o in enumerate(outs):
-            self._res[i] = o.ctypes.data_as(self._dp)
-        if self._f(self._arg, self._res, self._iw, self._w, 0) != 0:
-            raise RuntimeError("compiled loop function failed")
-        return [o.T for o in outs]
+    if built is None:
+        return None
+    lib = ctypes.CDLL(str(built.path))
+    return [CFunction(lib, f) for f in functions]
 
 
 def _trajectory(step, m, steps):

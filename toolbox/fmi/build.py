@@ -201,17 +201,23 @@ def _compile(model, fmi, files, cc, workdir):
         if name.startswith("sources/"):
             (src / name[len("sources/"):]).write_text(text)
     lib = Path(workdir) / f"{model}.so"
-    command = [cc, *CFLAGS, f"-I{fmi_headers()}", f"-I{src}",
-               *[str(src / f) for f in ccode.compiled_sources(fmi)], "-o", str(lib), "-lm"]
+    run_compiler([cc, *CFLAGS, f"-I{fmi_headers()}", f"-I{src}",
+                  *[str(src / f) for f in ccode.compiled_sources(fmi)], "-o", str(lib), "-lm"],
+                 f"building {model} (FMI {fmi})")
+    return lib.read_bytes()
+
+
+def run_compiler(command, what):
+    """Run a compiler command line; a UserError naming ``what`` and carrying the
+    compiler's message when it cannot run or fails."""
     try:
         proc = subprocess.run(command, capture_output=True, text=True, check=False)
     except OSError as exc:
-        raise UserError(f"cannot run the C compiler {cc}: {exc}") from None
+        raise UserError(f"cannot run the C compiler {command[0]}: {exc}") from None
     if proc.returncode != 0:
         message = " | ".join(line for line in proc.stderr.splitlines() if line.strip())[:2000]
-        raise UserError(f"building {model} (FMI {fmi}) failed: {Path(cc).name} exited with "
-                        f"status {proc.returncode}: {message}")
-    return lib.read_bytes()
+        raise UserError(f"{what} failed: {Path(command[0]).name} exited with status "
+                        f"{proc.returncode}: {message}")
 
 
 def _write_zip(path, files, binary, model, fmi, comment):
