@@ -5,7 +5,8 @@ Each replay mode (docs/diagnosis.md, "Replay modes") runs in a fresh Python proc
 20000-sample log, so that its peak resident memory (``getrusage`` ``ru_maxrss``, the whole
 process: interpreter, CasADi, the log and the pipeline) is its own. Reported per mode: the
 time to read the log, the time of the whole diagnosis (reading included), the share spent
-in replays, and the peak memory. Target: at most 10 s and 300 MB per mode.
+in replays (forward sensitivities included), and the peak memory. Target: at most 10 s and
+300 MB per mode.
 
 Logs: ``reference`` and ``statistics`` a generated 20 s, 1 kHz, 3-joint ``prr_example`` log
 (hidden cyclic error; statistics without its references); ``closed_loop`` and ``input`` a
@@ -44,7 +45,8 @@ class _Timer:
         targets = [(m, name) for m in (pe, dg, fx)
                    for name in ("simulate_closed_loop", "simulate_free_response",
                                 "simulate_input_driven", "simulate_encoder",
-                                "backlash_position") if hasattr(m, name)]
+                                "input_driven_sensitivity", "backlash_position")
+                   if hasattr(m, name)]
         # the effect models' own simulations of the log (reference-driven replays)
         targets += [(type(e), "simulate") for e in getattr(fx, "JOINT_EFFECTS", ())
                     if "simulate" in type(e).__dict__]

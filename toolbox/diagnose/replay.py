@@ -22,6 +22,7 @@ import casadi as ca
 import numpy as np
 
 # encoder_parameters is re-exported: the diagnosis modules import it from here
+from toolbox.fmi.compiled import accumulator
 from toolbox.models.encoder import encoder, encoder_parameters  # noqa: F401
 from toolbox.models.integration import rk4
 from toolbox.models.plants import joint_plant
@@ -41,9 +42,22 @@ def _chunk_runner(step, n):
 
 def run_chunked(step, x0, inputs, *constants, chunk=CHUNK):
     """Run a step function ``step(x, inputs_k, *constants) -> (x_next, y_k)`` over every
-    column of ``inputs`` (shape (m, N)), ``chunk`` samples per CasADi call; returns the
-    outputs y (shape (p, N)) and the final state."""
+    column of ``inputs`` (shape (m, N)); returns the outputs y (shape (p, N)) and the final
+    state.
+
+    Compiled where there is a C compiler (:func:`toolbox.fmi.compiled.accumulator`: one C
+    loop over the samples, the step built once and cached), else ``chunk`` samples per
+    call of CasADi's ``mapaccum``: the same operations in the same order, so the same bits
+    either way (tested), the compiled loop some ten times faster."""
     inputs = np.asarray(inputs, float)
+    compiled = accumulator(step)
+    if compiled is not None:
+        return compiled(x0, inputs, *constants)
+    return _run_mapaccum(step, x0, inputs, *constants, chunk=chunk)
+
+
+def _run_mapaccum(step, x0, inputs, *constants, chunk=CHUNK):
+    """:func:`run_chunked` in CasADi's virtual machine, ``chunk`` samples per call."""
     n = inputs.shape[1]
     x = np.asarray(x0, float)
     outs = []
