@@ -272,9 +272,10 @@ class Accumulator:
 @lru_cache(maxsize=None)
 def accumulator(step):
     """The :class:`Accumulator` of ``step`` (one per function and process), or None when
-    there is no C compiler or the build fails: the caller then uses CasADi's ``mapaccum``,
+    there is no C compiler, the build fails or the built object cannot be loaded (a cache
+    on a file system that forbids executing): the caller then uses CasADi's ``mapaccum``,
     which gives the same bits, slower."""
     try:
         return Accumulator(step)
-    except UserError:
+    except (UserError, OSError):
         return None
