@@ -92,7 +92,7 @@ static double next_normal(uint64_t *s)
 
 static void draw_noise(rt_instance *inst)
 {
-    if (inst->model->noise_active && !inst->model->noise_active(inst))
+    if (inst->model->nw == 0 || (inst->model->noise_active && !inst->model->noise_active(inst)))
         return;
     for (int i = 0; i < inst->model->nw; i++)
         inst->w[i] = next_normal(inst->dyn.rng);
@@ -276,7 +276,9 @@ static const double *effective_input(rt_instance *inst)
 static void push_history(rt_instance *inst)
 {
     const rt_model *m = inst->model;
-    if (m->p_delay < 0)
+    /* without a delay nothing reads the history; the delay is a parameter, fixed in step
+     * mode (the only mode that pushes), so a history skipped now is never wanted later */
+    if (m->p_delay < 0 || inst->p[m->p_delay] == 0.0)
         return;
     int slot = inst->dyn.hist_head;
     inst->hist_t[slot] = inst->dyn.t;
@@ -287,12 +289,19 @@ static void push_history(rt_instance *inst)
 }
 
 /* ------------------------------------------------------------------ initialization */
+/* Every v[i] finite: x * 0.0 is +-0 for a finite x and NaN for an infinity or a NaN, and
+ * a sum of zeros is a zero, so one test at the end instead of one per element */
 static int all_finite(const double *v, int n)
 {
-    for (int i = 0; i < n; i++)
-        if (!isfinite(v[i]))
-            return 0;
-    return 1;
+    double z0 = 0.0, z1 = 0.0;
+    int i = 0;
+    for (; i + 1 < n; i += 2) {
+        z0 += v[i] * 0.0;
+        z1 += v[i + 1] * 0.0;
+    }
+    if (i < n)
+        z0 += v[i] * 0.0;
+    return z0 + z1 == 0.0;
 }
 
 static int check_parameter_values(rt_instance *inst, const double *p)
@@ -488,7 +497,7 @@ static int rk4(rt_instance *inst, double h, const double *u)
 int rt_do_step(rt_instance *inst, double t, double h)
 {
     const rt_model *m = inst->model;
-    double tol = 1e-9 * fmax(1.0, fabs(inst->dyn.t));
+    double at = fabs(inst->dyn.t), tol = 1e-9 * (at > 1.0 ? at : 1.0); /* fmax, no NaN */
     if (!(h > 0.0) || !isfinite(h)) {
         rt_logf(inst, RT_ERROR, "doStep: communication step size %g: expected > 0", h);
         return RT_ERROR;
@@ -688,27 +697,64 @@ int rt_set_integer(rt_instance *inst, unsigned vr, int value)
 int rt_get_reals(rt_instance *inst, const unsigned *vr, size_t n, double *values)
 {
     const rt_model *m = inst->model;
-    int step = inst->dyn.mode == RT_STEP;
-    for (size_t i = 0; i < n; i++) {
-        unsigned r = vr[i];
-        /* the common case inline: a Real output in step mode (computed at the first) */
-        if (step && r < m->n_vars && m->vars[r].kind == RT_OUTPUT &&
-            m->vars[r].type == RT_REAL) {
+    size_t i = 0;
+    /* the common case inline: Real outputs in step mode, computed once before the first
+     * (as get_real would at the first of them); anything else goes through get_real */
+    if (inst->dyn.mode == RT_STEP) {
+        const double *y = inst->y;
+        for (; i < n; i++) {
+            unsigned r = vr[i];
+            if (r >= m->n_vars)
+                break;
+            const rt_var *v = &m->vars[r];
+            if (v->kind != RT_OUTPUT || v->type != RT_REAL)
+                break;
             if (!inst->dyn.outputs_valid && compute_outputs(inst) != RT_OK)
                 return RT_ERROR;
-            values[i] = inst->y[m->vars[r].index];
-            continue;
+            values[i] = y[v->index];
         }
-        if (get_real(inst, r, &values[i]) != RT_OK)
-            return RT_ERROR;
     }
+    for (; i < n; i++)
+        if (get_real(inst, vr[i], &values[i]) != RT_OK)
+            return RT_ERROR;
     return RT_OK;
+}
+
+/* A finite double: its exponent field is not all ones (no libm call, no FP compare) */
+static inline int finite_bits(double v)
+{
+    uint64_t bits;
+    memcpy(&bits, &v, sizeof bits);
+    return (bits & 0x7ff0000000000000ull) != 0x7ff0000000000000ull;
 }
 
 int rt_set_reals(rt_instance *inst, const unsigned *vr, size_t n, const double *values)
 {
-    for (size_t i = 0; i < n; i++)
-        if (set_real(inst, vr[i], values[i]) != RT_OK)
+    const rt_model *m = inst->model;
+    /* the common case inline: finite Real inputs in a mode that takes inputs; anything
+     * else goes through set_real, which does the same checks and logs what failed */
+    if (!(inst->dyn.mode & (RT_INSTANTIATED | RT_INIT | RT_STEP)))
+        goto general;
+    size_t i = 0;
+    for (; i < n; i++) {
+        unsigned r = vr[i];
+        if (r >= m->n_vars)
+            break;
+        const rt_var *v = &m->vars[r];
+        if (v->kind != RT_INPUT || v->type != RT_REAL || !finite_bits(values[i]))
+            break;
+        inst->u[v->index] = values[i];
+    }
+    if (i > 0)
+        inst->dyn.outputs_valid = 0;
+    if (i == n)
+        return RT_OK;
+    vr += i;
+    values += i;
+    n -= i;
+general:
+    for (size_t j = 0; j < n; j++)
+        if (set_real(inst, vr[j], values[j]) != RT_OK)
             return RT_ERROR;
     return RT_OK;
 }
