@@ -298,6 +298,249 @@ def rk4_substep(fn, split):
                        ["k", "x_next", "ok"])
 
 
+# ------------------------------------------------------------------ zero-effect variants
+#: |b| up to which a + b cannot overflow for any finite a (half the spacing of the doubles
+#: at the largest one, 2^970, is not reached)
+_SMALL = 2.0 ** 969
+
+_BOUNDED = {ca.OP_SIN: (-1.0, 1.0), ca.OP_COS: (-1.0, 1.0), ca.OP_ERF: (-1.0, 1.0),
+            ca.OP_TANH: (-1.0, 1.0)}
+_COMPARISONS = (ca.OP_LT, ca.OP_LE, ca.OP_EQ, ca.OP_NE, ca.OP_NOT, ca.OP_AND, ca.OP_OR)
+
+
+@dataclass(frozen=True)
+class _Fact:
+    """What is known of one node about the pair (the original's value, the variant's value)
+    at the same arguments: ``same`` (the same double; else equal up to the sign of a
+    zero), ``finite`` (both finite, given that the guards are), both in ``[lo, hi]``
+    unless NaN, ``nnz`` (neither is ``-0.0``)."""
+
+    same: bool
+    finite: bool = False
+    lo: float = -math.inf
+    hi: float = math.inf
+    nnz: bool = False
+
+
+class NoVariant(Exception):
+    """A step of the zero-effect variant that :func:`zero_effect_variant` cannot show exact."""
+
+
+def _bounds(values):
+    if any(math.isnan(v) for v in values):
+        return -math.inf, math.inf
+    return min(values), max(values)
+
+
+def _fresh(op, f):
+    """Facts of an operation rebuilt with the same operator on the rebuilt operands.
+
+    Rounding is monotone, so bounds computed in doubles bound the doubles computed."""
+    same = all(x.same for x in f)
+    if op in _COMPARISONS:
+        # -0.0 and +0.0 compare equal: the same truth value either way
+        return _Fact(same=True, finite=True, lo=0.0, hi=1.0, nnz=True)
+    a = f[0]
+    if op in _BOUNDED:
+        lo, hi = _BOUNDED[op]
+        return _Fact(same=same or op == ca.OP_COS, finite=a.finite, lo=lo, hi=hi)
+    if op in (ca.OP_FABS, ca.OP_SQ):
+        lo = 0.0 if op == ca.OP_FABS or a.finite else 0.0
+        return _Fact(same=True, finite=a.finite and op == ca.OP_FABS, lo=lo, nnz=True)
+    if op == ca.OP_NEG:
+        return _Fact(same=same, finite=a.finite, lo=-a.hi, hi=-a.lo)
+    if op in (ca.OP_FLOOR, ca.OP_CEIL):
+        g = math.floor if op == ca.OP_FLOOR else math.ceil
+        lo = g(a.lo) if math.isfinite(a.lo) else a.lo
+        hi = g(a.hi) if math.isfinite(a.hi) else a.hi
+        return _Fact(same=same, finite=a.finite, lo=lo, hi=hi, nnz=a.nnz)
+    if op == ca.OP_IF_ELSE_ZERO:
+        x = f[1]
+        return _Fact(same=x.same, finite=x.finite, lo=min(0.0, x.lo), hi=max(0.0, x.hi),
+                     nnz=x.nnz)
+    b = f[1] if len(f) > 1 else None
+    if op in (ca.OP_ADD, ca.OP_SUB):
+        lo, hi = _bounds([a.lo + b.lo, a.hi + b.hi] if op == ca.OP_ADD else
+                         [a.lo - b.hi, a.hi - b.lo])
+        small = any(-_SMALL <= x.lo and x.hi <= _SMALL for x in (a, b))
+        finite = a.finite and b.finite and (small or (math.isfinite(lo) and math.isfinite(hi)))
+        # +-0 + c and +-0 - c for a c that is the same double and never -0.0: c, -c or +0
+        # either way (a sum is -0.0 only when both terms are)
+        if op == ca.OP_ADD:
+            same = same or (a.same and a.nnz) or (b.same and b.nnz)
+            nnz = a.nnz or b.nnz
+        else:
+            same = same or (a.same and a.nnz)
+            nnz = a.nnz
+        return _Fact(same=same, finite=finite, lo=lo, hi=hi, nnz=nnz)
+    if op == ca.OP_MUL:
+        lo, hi = _bounds([x * y for x in (a.lo, a.hi) for y in (b.lo, b.hi)])
+        finite = a.finite and b.finite and math.isfinite(lo) and math.isfinite(hi)
+        # both of positive sign: so is the product, never -0.0
+        nnz = a.nnz and b.nnz and a.lo >= 0 and b.lo >= 0
+        return _Fact(same=same, finite=finite, lo=lo, hi=hi, nnz=nnz)
+    if op == ca.OP_DIV:
+        if not b.same:
+            raise NoVariant("a divisor equal only up to the sign of a zero")
+        if b.lo == b.hi and abs(b.lo) >= 1.0 and math.isfinite(b.lo):
+            # by a constant of magnitude >= 1: no overflow, the range scales
+            lo, hi = _bounds([a.lo / b.lo, a.hi / b.lo])
+            return _Fact(same=same, finite=a.finite, lo=lo, hi=hi)
+        return _Fact(same=same)
+    if op in (ca.OP_FMIN, ca.OP_FMAX):
+        g = min if op == ca.OP_FMIN else max
+        return _Fact(same=same, finite=a.finite and b.finite, lo=g(a.lo, b.lo),
+                     hi=g(a.hi, b.hi))
+    if not same:
+        raise NoVariant(f"operation {op} on a value equal only up to the sign of a zero")
+    return _Fact(same=True)
+
+
+def zero_effect_variant(fn, zero, bounds=None, same_outputs=()):
+    """``fn`` with the parameters ``zero`` set to 0, shown to give the same doubles.
+
+    Every operation of ``fn`` is rebuilt in order with those parameters as the constant 0,
+    so that CasADi drops what they switch off (an amplitude times ``sin``, a standard
+    deviation times a noise sample). A rebuilt step that is not the original's IEEE
+    operation is allowed only where it is exact up to the sign of a zero:
+
+    * ``0 * x`` becomes 0 only for a finite ``x``: the inputs, states, parameters, noise
+      samples and ``dt`` are finite in step mode (the runtime checks them), and so is a
+      bounded function (``sin``, ``cos``, ``erf``, ``tanh``) of a finite argument; when the
+      argument is not known finite it becomes a *guard*, an extra output the caller tests
+      (the original's ``0 * sin(inf)`` is NaN);
+    * ``x + 0`` and ``x - 0`` are ``x``; the original's ``+-0`` term changes nothing
+      unless ``x`` is a zero;
+    * a comparison that the operands' ranges decide (``0.5 (1 + erf(w)) < 0 * dt``) is
+      false, also for a NaN operand;
+    * ``if_else_zero(0, x)`` is the constant ``+0``.
+
+    Values equal up to the sign of a zero stay so through ``+ - *``, ``floor``, ``fmin``,
+    ``fmax``, ``sin`` and ``if_else``, and become the same double through a comparison,
+    ``fabs``, ``cos``, and the addition of a value that is never ``-0.0`` (a sum is ``-0.0``
+    only when both terms are). ``-0.0`` is tracked: never for a positive-signed product,
+    the parameters are assumed not ``-0.0`` (the caller tests it) and ``dt`` is ``>= +0``.
+    The states (input 0) are only assumed equal up to the sign of a zero, so that the
+    argument carries from one step to the next.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        SX function ``(x, u, p[, w[, dt]])``.
+    zero : iterable of int
+        Indices into ``p`` set to 0.
+    bounds : dict, optional
+        Parameter index -> ``(lo, hi)``: its allowed range (from the spec's min, max,
+        choices).
+    same_outputs : iterable of int
+        Outputs that must be the same doubles (the others, the next state, may differ in
+        the sign of a zero).
+
+    Returns
+    -------
+    outputs : list of casadi.SX
+        The variant's outputs, in terms of ``fn.sx_in()``.
+    guards : list of casadi.SX
+        Expressions the variant is exact only where they are finite.
+
+    Raises
+    ------
+    NoVariant
+        A step the rules above do not cover (then the model has no variant).
+    """
+    ins = fn.sx_in()
+    zero, bounds = set(zero), bounds or {}
+    work, facts, guards = {}, {}, []
+    outs = [ca.SX.zeros(fn.sparsity_out(i)) for i in range(fn.n_out())]
+    out_facts = [[None] * fn.nnz_out(i) for i in range(fn.n_out())]
+    zero_fact = _Fact(same=False, finite=True, lo=0.0, hi=0.0)
+    finite_arg = {}
+
+    def input_fact(k, j):
+        if k == 0:
+            return _Fact(same=False, finite=True)
+        if k == _P_INPUT:
+            lo, hi = bounds.get(j, (-math.inf, math.inf))
+            return _Fact(same=True, finite=True, lo=lo, hi=hi, nnz=True)
+        if k == 4:
+            return _Fact(same=True, finite=True, lo=0.0, nnz=True)
+        return _Fact(same=True, finite=True)
+
+    for i in range(fn.n_instructions()):
+        op = fn.instruction_id(i)
+        o, a = fn.instruction_output(i), fn.instruction_input(i)
+        if op == ca.OP_INPUT:
+            k, j = a[0], a[1]
+            if k == _P_INPUT and j in zero:
+                work[o[0]], facts[o[0]] = ca.SX(0), zero_fact
+            else:
+                work[o[0]], facts[o[0]] = ins[k].nz[j], input_fact(k, j)
+            continue
+        if op == ca.OP_OUTPUT:
+            outs[o[0]].nz[o[1]] = work[a[0]]
+            out_facts[o[0]][o[1]] = facts[a[0]]
+            continue
+        if op == ca.OP_CONST:
+            c = fn.instruction_constant(i)
+            work[o[0]] = ca.SX(c)
+            facts[o[0]] = _Fact(same=True, finite=math.isfinite(c), lo=c, hi=c,
+                                nnz=not (c == 0 and math.copysign(1.0, c) < 0))
+            continue
+        e, f = [work[j] for j in a], [facts[j] for j in a]
+        zeros = [x.is_zero() for x in e]
+        if op == ca.OP_MUL and any(zeros):
+            j = a[1] if zeros[0] else a[0]
+            if not facts[j].finite:
+                raise NoVariant(f"{fn.name()}: 0 times a value not known finite")
+            guards += finite_arg.get(j, [])
+            r, fact = ca.SX(0), zero_fact
+        elif op in (ca.OP_ADD, ca.OP_SUB) and zeros[1] or op == ca.OP_ADD and zeros[0]:
+            k = 1 if op == ca.OP_ADD and zeros[0] else 0
+            x = f[k]
+            r, fact = e[k], _Fact(same=x.same and x.nnz, finite=x.finite, lo=x.lo,
+                                  hi=x.hi, nnz=x.nnz and x.same)
+            finite_arg[o[0]] = finite_arg.get(a[k], [])
+        elif op == ca.OP_DIV and zeros[0] and e[1].is_constant() and not zeros[1] and \
+                math.isfinite(float(e[1])):
+            r, fact = ca.SX(0), zero_fact       # +-0 / c is +-0
+        elif op == ca.OP_IF_ELSE_ZERO and e[0].is_constant():
+            if zeros[0]:
+                r, fact = ca.SX(0), _Fact(same=True, finite=True, lo=0.0, hi=0.0, nnz=True)
+            else:
+                r, fact = e[1], f[1]
+                finite_arg[o[0]] = finite_arg.get(a[1], [])
+        elif op in (ca.OP_LT, ca.OP_LE) and (f[0].lo > f[1].hi or
+                                             (op == ca.OP_LT and f[0].lo >= f[1].hi)):
+            r, fact = ca.SX(0), _Fact(same=True, finite=True, lo=0.0, hi=0.0, nnz=True)
+        else:
+            r = ca.SX.unary(op, *e) if len(e) == 1 else ca.SX.binary(op, *e)
+            if r.is_constant() and all(x.is_constant() and y.same for x, y in zip(e, f)):
+                # constants folded by CasADi: the same IEEE operation on the same values
+                c = float(r)
+                fact = _Fact(same=True, finite=math.isfinite(c), lo=c, hi=c,
+                             nnz=not (c == 0 and math.copysign(1.0, c) < 0))
+            elif not r.is_op(op):
+                raise NoVariant(f"{fn.name()}: CasADi simplified operation {op}: {e} -> {r}")
+            else:
+                fact = _fresh(op, f)
+            # the guards this value's finiteness rests on (a truth value is always finite)
+            relied = [] if op in _COMPARISONS else a[1:] if op == ca.OP_IF_ELSE_ZERO else a
+            finite_arg[o[0]] = sum((finite_arg.get(j, []) for j in relied), [])
+            if op in _BOUNDED and not f[0].finite:
+                # finite only where its argument is: a guard if it is multiplied by 0
+                fact = _Fact(same=fact.same, finite=True, lo=fact.lo, hi=fact.hi)
+                finite_arg[o[0]] = [e[0]]
+        work[o[0]], facts[o[0]] = r, fact
+    for k in same_outputs:
+        if not all(x.same for x in out_facts[k]):
+            raise NoVariant(f"{fn.name()}: output {fn.name_out(k)} not shown the same")
+    unique = []
+    for g in guards:
+        if not any(ca.is_equal(g, u, 64) for u in unique):
+            unique.append(g)
+    return outs, unique
+
+
 _SPLITS = {}
 
 
@@ -313,6 +556,79 @@ def compiled_functions(iface):
         _SPLITS[key] = (iface.spec, {k: (fn, split_equation(fn) if k != "x0" else None)
                                      for k, fn in fns.items()})
     return _SPLITS[key][1]
+
+
+
+@dataclass(frozen=True)
+class Variant:
+    """The zero-effect variants of a model (:func:`variant_functions`).
+
+    Attributes
+    ----------
+    switches : tuple of int
+        Parameter indices that must all be 0.
+    others : tuple of int
+        Parameter indices the proof assumes not ``-0.0``.
+    functions : dict
+        ``"f"``, ``"h"`` -> ``(casadi.Function, Split or None, n_guards)``: the variant
+        named ``<model>_fz`` / ``<model>_hz`` with the guards as its last output.
+    """
+
+    switches: tuple
+    others: tuple
+    functions: dict
+
+
+def _parameter_bounds(spec):
+    bounds = {}
+    for i, v in enumerate(spec.parameters):
+        if v.choices:
+            bounds[i] = (float(min(v.choices)), float(max(v.choices)))
+        elif v.min is not None or v.max is not None:
+            bounds[i] = (-math.inf if v.min is None else float(v.min),
+                         math.inf if v.max is None else float(v.max))
+    return bounds
+
+
+_VARIANTS = {}
+
+
+def variant_functions(iface):
+    """The model's zero-effect variants of ``f`` and ``h``, or None.
+
+    None when the spec declares no ``switches``, is continuous, or a variant cannot be
+    shown exact (:class:`NoVariant`) or still needs a sine (nothing gained).
+    """
+    spec = iface.spec
+    key = id(spec)
+    if key in _VARIANTS:
+        return _VARIANTS[key][1]
+    result = None
+    if spec.switches and not iface.continuous:
+        names = [v.name for v in spec.parameters]
+        if [p.name for p in iface.parameters] != names:
+            raise ValueError(f"model {spec.name}: the FMU's parameters are not the spec's")
+        switches = tuple(names.index(n) for n in spec.switches)
+        fns = equation_functions(iface)
+        try:
+            functions = {}
+            for which, same in (("f", ()), ("h", tuple(range(fns["h"].n_out())))):
+                fn = fns[which]
+                outs, guards = zero_effect_variant(fn, switches, _parameter_bounds(spec),
+                                                   same)
+                variant = ca.Function(f"{fn.name()}z", fn.sx_in(),
+                                      outs + [ca.vertcat(*guards) if guards else ca.SX(0, 1)],
+                                      fn.name_in(), fn.name_out() + ["guards"])
+                split = split_equation(variant)
+                if split is not None and split.n_angles:
+                    raise NoVariant(f"{variant.name()} still computes a sine or cosine")
+                functions[which] = (variant, split, len(guards))
+            others = tuple(i for i in range(len(names)) if i not in switches)
+            result = Variant(switches, others, functions)
+        except NoVariant:
+            result = None
+    _VARIANTS[key] = (spec, result)
+    return result
 
 
 _SUBSTEPS = {}
@@ -343,6 +659,9 @@ def generate_equations(iface):
         parts += [split.pre, split.targ, split.core] if split else [fn]
     if iface.continuous:
         parts.append(substep_function(iface))
+    variant = variant_functions(iface)
+    for fn, split, _ in (variant.functions.values() if variant else ()):
+        parts += [split.pre, split.core] if split else [fn]
     files = generate_c(parts, f"{name}_eq", f"{name}_eq_", checked=False)
     files[f"{name}_eq.c"] = with_clones(files[f"{name}_eq.c"])
     return files
@@ -490,7 +809,8 @@ def _memo_layout(compiled):
     return pre, angles, base + 4 * len(known)
 
 
-def _call(iface, which, n_args, split=None, memo=None):
+def _call(iface, which, n_args, split=None, memo=None, c_name=None, wrapper=None,
+          n_guards=None):
     """Wrapper that fills CasADi's argument array from the instance.
 
     With a ``split`` (:func:`split_equation`), the wrapper takes the parameter-only terms
@@ -503,13 +823,18 @@ def _call(iface, which, n_args, split=None, memo=None):
     state at the start of the RK4 substep (the runtime integrates from there), and takes
     the sine and cosine of a stage's angle from those of that anchor by the angle-addition
     formulas (:data:`_TRIG_NEAR`): one ``sincos`` per angle and substep instead of four.
+
+    ``c_name`` and ``wrapper`` rename the CasADi function and the wrapper (a zero-effect
+    variant's); with ``n_guards`` the function's last output holds that many guards and
+    the wrapper returns -1 when one is not finite (then the variant is not exact there).
     """
     name = iface.name
+    wrapper = wrapper or f"eval_{which}"
     if which == "x0":
         lines = ["static int eval_x0(rt_instance *inst, const double *u, double *out)", "{",
                  "    inst->arg[0] = u;", "    inst->arg[1] = inst->p;"]
     else:
-        lines = [f"static int eval_{which}(rt_instance *inst, const double *x, const double *u,"
+        lines = [f"static int {wrapper}(rt_instance *inst, const double *x, const double *u,"
                  " double dt, double *out)", "{",
                  "    inst->arg[0] = x;", "    inst->arg[1] = u;", "    inst->arg[2] = inst->p;"]
         if n_args >= 4:
@@ -518,7 +843,7 @@ def _call(iface, which, n_args, split=None, memo=None):
             lines.append("    inst->arg[4] = &dt;")
         else:
             lines.append("    (void)dt;")
-    fn = f"{name}_{which}"
+    fn = c_name or f"{name}_{which}"
     if split is not None:
         base, pre_off, angle_off = memo
         n = split.n_angles
@@ -553,8 +878,44 @@ def _call(iface, which, n_args, split=None, memo=None):
         lines.append(f"    inst->arg[{n_args + 1}] = T;" if n else
                      f"    inst->arg[{n_args + 1}] = NULL;")
         fn += "_core"
+    if n_guards is not None:
+        finite = " && ".join(f"isfinite(g[{k}])" for k in range(n_guards)) or "1"
+        lines[2:2] = [f"    double g[{max(n_guards, 1)}];"]
+        lines += ["    inst->res[0] = out;", "    inst->res[1] = g;",
+                  f"    if ({fn}(inst->arg, inst->res, inst->iw, inst->wk, 0))",
+                  "        return 1;",
+                  f"    return {finite} ? 0 : -1;", "}"]
+        return "\n".join(lines)
     lines += ["    inst->res[0] = out;",
               f"    return {fn}(inst->arg, inst->res, inst->iw, inst->wk, 0);", "}"]
+    return "\n".join(lines)
+
+
+def _zero_effects(iface, variant, base, offset):
+    """``zero_effects`` and the ``eval_f``/``eval_h`` that dispatch to the variants.
+
+    The test of the parameters runs once per parameter version (its result is memoized
+    at ``offset`` doubles into the memo); the variants are used in step mode only (where
+    the runtime has checked the states finite)."""
+    tests = [f"p[{i}] == 0.0" for i in variant.switches] + \
+        [f"!(p[{i}] == 0.0 && signbit(p[{i}]))" for i in variant.others]
+    lines = ["/* the effects the switches turn off cost nothing while they are all 0: the",
+             " * variants of f and h without them give the same doubles (docs/fmus.md,",
+             ' * "Zero-effect variants"); the other parameters must not be -0.0 there */',
+             "static int zero_effects(rt_instance *inst)", "{",
+             f"    double *memo = inst->wk + {base} + {offset};",
+             "    const double *p = inst->p;",
+             "    if (memo[0] != (double)inst->p_version) {",
+             "        memo[1] = (" + "\n                   && ".join(tests) + ") ? 1.0 : 0.0;",
+             "        memo[0] = (double)inst->p_version;", "    }",
+             "    return memo[1] != 0.0 && inst->dyn.mode == RT_STEP;", "}"]
+    for which in ("f", "h"):
+        lines += ["", f"static int eval_{which}(rt_instance *inst, const double *x, "
+                  "const double *u, double dt, double *out)", "{",
+                  "    if (zero_effects(inst)) {",
+                  f"        int status = eval_{which}z(inst, x, u, dt, out);",
+                  "        if (status >= 0)", "            return status;", "    }",
+                  f"    return eval_{which}_full(inst, x, u, dt, out);", "}"]
     return "\n".join(lines)
 
 
@@ -744,6 +1105,10 @@ def generate_model(iface, token):
             else [f"{name}_{k}"]
     if iface.continuous:
         c_names.append(f"{name}_f_rk4")
+    variant = variant_functions(iface)
+    for k, (_, split, _) in (variant.functions.items() if variant else ()):
+        c_names += [f"{name}_{k}z_{part}" for part in ("pre", "core")] if split \
+            else [f"{name}_{k}z"]
 
     def size(kind):
         expr = "0"
@@ -755,6 +1120,19 @@ def generate_model(iface, token):
     noise = _noise_active(iface)
     variables, n_vars = _variables(iface)
     memo = {k: (size("W"), pre_off[k], angle_off[k]) for k in pre_off}
+    variant_code = ""
+    if variant:
+        # the variants' parameter terms, then (version, result) of zero_effects
+        calls = []
+        for k, (fn, split, n_guards) in variant.functions.items():
+            vmemo = None
+            if split is not None:
+                vmemo, n_memo = (size("W"), n_memo, []), n_memo + split.n_pre + 1
+            calls.append(_call(iface, k, n_args, split, vmemo, c_name=f"{name}_{k}z",
+                               wrapper=f"eval_{k}z", n_guards=n_guards))
+        variant_code = "\n\n".join(calls + [_zero_effects(iface, variant, size("W"), n_memo)])
+        n_memo += 2
+    full = "_full" if variant else ""
 
     parts = [
         f"/* {name}: generated by toolbox.fmi from fmus/{name}/model.toml and the model's",
@@ -796,9 +1174,11 @@ def generate_model(iface, token):
         _TRIG_NEAR if iface.continuous and compiled["f"][1] and compiled["f"][1].n_angles
         else "",
         "",
-        _call(iface, "f", n_args, compiled["f"][1], memo.get("f")),
+        _call(iface, "f", n_args, compiled["f"][1], memo.get("f"), wrapper=f"eval_f{full}"),
         "",
-        _call(iface, "h", n_args, compiled["h"][1], memo.get("h")),
+        _call(iface, "h", n_args, compiled["h"][1], memo.get("h"), wrapper=f"eval_h{full}"),
+        "",
+        variant_code,
         "",
         _call(iface, "x0", 2) if "x0" in fns else "",
         "",

@@ -49,6 +49,9 @@ import casadi as ca
 
 from toolbox.models.spec import ModelSpec, Variable
 
+#: the parameters that switch an effect off at 0 (ModelSpec.switches)
+SWITCHES = ("cyclic_amplitude", "backlash", "jitter_std", "noise_std", "missed_rate")
+
 _UNITS = {"revolute": ("rad", "rad/s", 2 * math.pi), "prismatic": ("m", "m/s", 1.0)}
 
 
@@ -155,6 +158,7 @@ def encoder(kind="revolute"):
                Variable("w_missed", "1", "missed-count draw (through the normal CDF)")),
         x0=x0, delay="delay", seed="seed",
         noise_scales=("jitter_std", "noise_std", "missed_rate"),
+        switches=SWITCHES,
         references=("J. Colonnese, A. Okamura, quantization propagation (project reference)",))
 
 

@@ -75,4 +75,5 @@ def encoder_bank(n=3, kind="revolute"):
         parameters=params, f=f, h=h, direct_feedthrough=True,
         noise=sum((_suffixed(one.noise, i) for i in range(n)), ()),
         x0=fx0, delay="delay", seed="seed", references=one.references,
-        noise_scales=tuple(f"{name}_{i + 1}" for i in range(n) for name in one.noise_scales))
+        noise_scales=tuple(f"{name}_{i + 1}" for i in range(n) for name in one.noise_scales),
+        switches=tuple(f"{name}_{i + 1}" for i in range(n) for name in one.switches))

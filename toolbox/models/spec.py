@@ -23,6 +23,10 @@ Optional extensions (all off by default, used by the encoder):
 * ``delay``: the name of a parameter [s] by which the runtime delays every input (linear
   interpolation in the recorded input history; the first value is held before the start).
 * ``Variable.choices``: the only allowed values of a parameter (checked like min/max).
+* ``switches``: parameters each of which switches an effect off at the value 0 (the
+  encoder's cyclic-error amplitude, backlash width, noise levels, missed-count rate). While
+  all of them are 0 the FMU evaluates a variant of ``f`` and ``h`` generated without those
+  effects, shown to give the same doubles (``docs/fmus.md``, "Zero-effect variants").
 
 Discrete-time models are Mealy machines: at communication point ``t_k`` the outputs are
 ``y_k = h(x_k, u_k, p[, w_k])`` and ``doStep`` makes ``x_{k+1} = f(x_k, u_k, p[, w_k])``.
@@ -91,6 +95,8 @@ class ModelSpec:
     noise_scales : tuple of str
         Per noise variable, the parameter whose value 0 makes the sample irrelevant
         (empty: always draw).
+    switches : tuple of str
+        Parameters whose value 0 switches an effect off (see the module docstring).
     """
 
     name: str
@@ -109,3 +115,4 @@ class ModelSpec:
     delay: str | None = None
     seed: str | None = None
     noise_scales: tuple = field(default_factory=tuple)
+    switches: tuple = field(default_factory=tuple)
