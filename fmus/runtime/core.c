@@ -92,7 +92,15 @@ static double next_normal(uint64_t *s)
 
 static void draw_noise(rt_instance *inst)
 {
-    if (inst->model->nw == 0 || (inst->model->noise_active && !inst->model->noise_active(inst)))
+    const rt_model *m = inst->model;
+    if (m->nw == 0)
+        return;
+    /* whether a sample can matter depends on the parameters only: asked once per version */
+    if (inst->noise_version != inst->p_version) {
+        inst->noise_on = !m->noise_active || m->noise_active(inst);
+        inst->noise_version = inst->p_version;
+    }
+    if (!inst->noise_on)
         return;
     for (int i = 0; i < inst->model->nw; i++)
         inst->w[i] = next_normal(inst->dyn.rng);
@@ -701,17 +709,24 @@ int rt_get_reals(rt_instance *inst, const unsigned *vr, size_t n, double *values
     /* the common case inline: Real outputs in step mode, computed once before the first
      * (as get_real would at the first of them); anything else goes through get_real */
     if (inst->dyn.mode == RT_STEP) {
+        /* locals: a store of a double could otherwise alias the table's bytes */
+        const rt_var *vars = m->vars;
+        unsigned n_vars = m->n_vars;
         const double *y = inst->y;
+        int valid = inst->dyn.outputs_valid;
         for (; i < n; i++) {
             unsigned r = vr[i];
-            if (r >= m->n_vars)
+            if (r >= n_vars)
                 break;
-            const rt_var *v = &m->vars[r];
-            if (v->kind != RT_OUTPUT || v->type != RT_REAL)
+            rt_var v = vars[r];
+            if (v.kind != RT_OUTPUT || v.type != RT_REAL)
                 break;
-            if (!inst->dyn.outputs_valid && compute_outputs(inst) != RT_OK)
-                return RT_ERROR;
-            values[i] = y[v->index];
+            if (!valid) {
+                if (compute_outputs(inst) != RT_OK)
+                    return RT_ERROR;
+                valid = 1;
+            }
+            values[i] = y[v.index];
         }
     }
     for (; i < n; i++)
@@ -735,15 +750,20 @@ int rt_set_reals(rt_instance *inst, const unsigned *vr, size_t n, const double *
      * else goes through set_real, which does the same checks and logs what failed */
     if (!(inst->dyn.mode & (RT_INSTANTIATED | RT_INIT | RT_STEP)))
         goto general;
+    /* locals: a store of a double could otherwise alias the table's bytes */
+    const rt_var *vars = m->vars;
+    unsigned n_vars = m->n_vars;
+    double *u = inst->u;
     size_t i = 0;
     for (; i < n; i++) {
         unsigned r = vr[i];
-        if (r >= m->n_vars)
+        if (r >= n_vars)
             break;
-        const rt_var *v = &m->vars[r];
-        if (v->kind != RT_INPUT || v->type != RT_REAL || !finite_bits(values[i]))
+        rt_var v = vars[r];
+        double value = values[i];
+        if (v.kind != RT_INPUT || v.type != RT_REAL || !finite_bits(value))
             break;
-        inst->u[v->index] = values[i];
+        u[v.index] = value;
     }
     if (i > 0)
         inst->dyn.outputs_valid = 0;

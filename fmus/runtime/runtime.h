@@ -133,6 +133,8 @@ typedef struct rt_instance {
     /* bumped whenever the parameters may change, so that the generated code can keep
      * parameter-only terms from one call to the next */
     unsigned long p_version;
+    unsigned long noise_version;    /* p_version at which noise_on was decided (core.c) */
+    int noise_on;
     rt_dyn_header dyn;
     size_t n_block;         /* doubles in block */
     double *block;          /* x, u, p, y, w, history times, history inputs */

@@ -902,7 +902,7 @@ def _zero_effects(iface, variant, base, offset):
     lines = ["/* the effects the switches turn off cost nothing while they are all 0: the",
              " * variants of f and h without them give the same doubles (docs/fmus.md,",
              ' * "Zero-effect variants"); the other parameters must not be -0.0 there */',
-             "static int zero_effects(rt_instance *inst)", "{",
+             "static inline int zero_effects(rt_instance *inst)", "{",
              f"    double *memo = inst->wk + {base} + {offset};",
              "    const double *p = inst->p;",
              "    if (memo[0] != (double)inst->p_version) {",
@@ -984,7 +984,10 @@ def _pre_check(fn):
 
 #: the memoized sine and cosine of the split equations (see the module docstring)
 _TRIG = """\
-static void trig(double *memo, double a, double *out)
+#if defined(__GNUC__)
+__attribute__((always_inline))
+#endif
+static inline void trig(double *memo, double a, double *out)
 {
     /* the memo holds (valid, angle, sin, cos); equal bits give equal values (a bitwise
      * test: -0.0 == 0.0 but sin(-0.0) is -0.0) */
