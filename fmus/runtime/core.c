@@ -186,6 +186,8 @@ rt_instance *rt_new(const rt_model *m, const char *name, rt_log_fn log, void *ap
     inst->w = b; b += m->nw;
     inst->hist_t = b; b += n_hist(m);
     inst->hist_u = b;
+    if (m->init_work)
+        m->init_work(inst);
     rt_reset(inst);
     inst->magic = RT_INSTANCE_MAGIC;
     register_live(inst);

@@ -91,6 +91,8 @@ typedef struct {
      * integrated with f instead (then nothing is written that the runtime keeps). */
     int (*substep)(struct rt_instance *, const double *x, const double *u, double dt,
                    double *k, double *x_next);
+    /* optional: fills the generated code's memos in the work array once, at rt_new */
+    void (*init_work)(struct rt_instance *);
 } rt_model;
 
 /* Everything that a FMU state must save is in rt_dyn: a fixed header and one block of

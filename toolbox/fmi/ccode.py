@@ -775,7 +775,7 @@ def _memo_layout(compiled):
     pre : dict
         ``which -> offset`` of ``[parameter version, P..]`` (``n_pre + 1`` doubles).
     angles : dict
-        ``which -> [offset, ..]`` of each angle's ``[valid, angle, sin, cos]``. An angle of
+        ``which -> [offset, ..]`` of each angle's ``[angle, sin, cos]``. An angle of
         ``h`` that is the same expression as one of ``f`` shares its memo: the outputs
         after a step are computed at the state where the next step's first RK4 stage
         starts.
@@ -805,8 +805,8 @@ def _memo_layout(compiled):
                 angles[which].append(len(known))
                 known.append(angle)
     base = size
-    angles = {k: [base + 4 * j for j in v] for k, v in angles.items()}
-    return pre, angles, base + 4 * len(known)
+    angles = {k: [base + 3 * j for j in v] for k, v in angles.items()}
+    return pre, angles, base + 3 * len(known)
 
 
 def _call(iface, which, n_args, split=None, memo=None, c_name=None, wrapper=None,
@@ -989,23 +989,23 @@ __attribute__((always_inline))
 #endif
 static inline void trig(double *memo, double a, double *out)
 {
-    /* the memo holds (valid, angle, sin, cos); equal bits give equal values (a bitwise
-     * test: -0.0 == 0.0 but sin(-0.0) is -0.0) */
+    /* the memo holds (angle, sin, cos), from the start (init_work: +0.0, +0.0, 1.0, the
+     * C library's values at +0.0); equal bits give equal values (a bitwise test: -0.0 ==
+     * 0.0 but sin(-0.0) is -0.0) */
     uint64_t bits, seen;
     memcpy(&bits, &a, sizeof bits);
-    memcpy(&seen, &memo[1], sizeof seen);
-    if (memo[0] != 0.0 && bits == seen) {
-        out[0] = memo[2];
-        out[1] = memo[3];
+    memcpy(&seen, &memo[0], sizeof seen);
+    if (bits == seen) {
+        out[0] = memo[1];
+        out[1] = memo[2];
         return;
     }
     /* both: the compiler merges them into one sincos call */
     out[0] = sin(a);
     out[1] = cos(a);
-    memo[0] = 1.0;
-    memo[1] = a;
-    memo[2] = out[0];
-    memo[3] = out[1];
+    memo[0] = a;
+    memo[1] = out[0];
+    memo[2] = out[1];
 }"""
 
 #: sine and cosine of an RK4 stage's angle from those of its anchor (see :func:`_call`)
@@ -1120,6 +1120,13 @@ def generate_model(iface, token):
         return expr
 
     pre_off, angle_off, n_memo = _memo_layout(compiled)
+    memos = sorted({off for offs in angle_off.values() for off in offs})
+    init_work = "\n".join(
+        ["/* every angle memo holds a true (angle, sin, cos) from the start: +0.0's */",
+         "static void init_work(rt_instance *inst)", "{",
+         f"    double *memo = inst->wk + {size('W')};"] +
+        [f"    memo[{off}] = 0.0; memo[{off + 1}] = 0.0; memo[{off + 2}] = 1.0;"
+         for off in memos] + ["}"]) if memos else ""
     noise = _noise_active(iface)
     variables, n_vars = _variables(iface)
     memo = {k: (size("W"), pre_off[k], angle_off[k]) for k in pre_off}
@@ -1190,6 +1197,8 @@ def generate_model(iface, token):
         "",
         noise or "",
         "",
+        init_work,
+        "",
         variables,
         "",
         "const rt_model rt_model_info = {",
@@ -1205,7 +1214,8 @@ def generate_model(iface, token):
         f"    {size('ARG')}, {size('RES')},",
         f"    {size('IW')}, {size('W')} + {n_memo},",
         f"    {'noise_active' if noise else 'NULL'},",
-        f"    {'substep' if iface.continuous else 'NULL'}",
+        f"    {'substep' if iface.continuous else 'NULL'},",
+        f"    {'init_work' if memos else 'NULL'}",
         "};",
         "",
     ]
