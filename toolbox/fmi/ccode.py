@@ -663,8 +663,30 @@ def generate_equations(iface):
     for fn, split, _ in (variant.functions.values() if variant else ()):
         parts += [split.pre, split.core] if split else [fn]
     files = generate_c(parts, f"{name}_eq", f"{name}_eq_", checked=False)
-    files[f"{name}_eq.c"] = with_clones(files[f"{name}_eq.c"])
+    files[f"{name}_eq.c"] = with_clones(inline_min_max(files[f"{name}_eq.c"]))
     return files
+
+
+#: CasADi's ``fmax``/``fmin`` wrappers return the C library's; on x86-64 with glibc the
+#: same doubles without the call (which makes the compiler save every live register around
+#: it in the long equation functions). glibc's ``fmax`` there is ``maxsd`` (``x > y ? x :
+#: y``, the second argument for two zeros) when neither is NaN, and the other argument when
+#: one is a quiet NaN, the first when both are; ``fmin`` likewise with ``minsd``.
+_MIN_MAX = {
+    "fmax": "y != y ? x : (x > y ? x : y)",
+    "fmin": "y != y ? x : (x < y ? x : y)",
+}
+
+
+def inline_min_max(text):
+    """``text`` (CasADi's C) with ``casadi_fmax``/``casadi_fmin`` inline on x86-64 glibc."""
+    for fn, expr in _MIN_MAX.items():
+        old = f"#else\n  return {fn}(x, y);\n#endif"
+        new = ("#elif defined(__x86_64__) && defined(__GLIBC__)\n"
+               f"  /* glibc's {fn} on x86-64, bit for bit (toolbox.fmi.ccode._MIN_MAX) */\n"
+               f"  return {expr};\n{old}")
+        text = text.replace(old, new)
+    return text
 
 
 #: x86-64 GNU/Linux: each equation function in two machine-code versions, the baseline
