@@ -2,16 +2,24 @@
 
 The variant of the encoder bank's f and h, evaluated by CasADi, against the original
 function on edge values: where its guards are finite, the outputs are the same doubles
-(signed zeros included) and the next state equal up to the sign of a zero.
+(signed zeros included) and the next state equal up to the sign of a zero. And the inline
+fmax/fmin of the generated C against the C library's.
 """
 
+import ctypes
+import ctypes.util
 import math
+import platform
+import struct
+import subprocess
 
 import casadi as ca
 import numpy as np
 import pytest
 
-from toolbox.fmi.ccode import NoVariant, variant_functions, zero_effect_variant
+from toolbox.fmi.build import CFLAGS, _compiler
+from toolbox.fmi.ccode import (NoVariant, generate_c, inline_min_max, variant_functions,
+                               zero_effect_variant)
 from toolbox.fmi.interface import load_interface
 
 
@@ -115,3 +123,26 @@ def test_unprovable_steps_give_no_variant():
         zero_effect_variant(fn, [0], same_outputs=(0,))
     outs, guards = zero_effect_variant(fn, [0])     # as a next state it is allowed
     assert guards == [] and ca.is_equal(outs[0], x[0])
+
+
+@pytest.mark.skipif(platform.machine() != "x86_64" or platform.libc_ver()[0] != "glibc",
+                    reason="the inline fmax/fmin are glibc's on x86-64")
+def test_inline_min_max_are_the_c_library_s(tmp_path):
+    a, b = ca.SX.sym("a"), ca.SX.sym("b")
+    fn = ca.Function("mm", [a, b], [ca.fmax(a, b), ca.fmin(a, b)])
+    text = inline_min_max(generate_c([fn], "mm", "t_")["mm.c"])
+    assert text.count("glibc's") == 2
+    (tmp_path / "mm.c").write_text(text)
+    lib = tmp_path / "mm.so"
+    subprocess.run([_compiler(), *CFLAGS, "-fvisibility=default", str(tmp_path / "mm.c"),
+                    "-o", str(lib), "-lm"], check=True, capture_output=True)
+    ours, libm = ctypes.CDLL(str(lib)), ctypes.CDLL(ctypes.util.find_library("m"))
+    for f in (ours.t__fmax, ours.t__fmin, libm.fmax, libm.fmin):
+        f.restype, f.argtypes = ctypes.c_double, [ctypes.c_double, ctypes.c_double]
+    nan = struct.unpack("<d", struct.pack("<Q", 0x7FF8000000000123))[0]
+    values = [0.0, -0.0, 1.0, -1.0, 5e-324, -5e-324, 1e308, math.inf, -math.inf,
+              math.nan, -math.nan, nan]
+    for x in values:
+        for y in values:
+            for mine, theirs in ((ours.t__fmax, libm.fmax), (ours.t__fmin, libm.fmin)):
+                assert _bits(mine(x, y)) == _bits(theirs(x, y)), (x, y)

@@ -301,7 +301,7 @@ static void push_history(rt_instance *inst)
 /* ------------------------------------------------------------------ initialization */
 /* Every v[i] finite: x * 0.0 is +-0 for a finite x and NaN for an infinity or a NaN, and
  * a sum of zeros is a zero, so one test at the end instead of one per element */
-static int all_finite(const double *v, int n)
+static inline int all_finite(const double *v, int n)
 {
     double z0 = 0.0, z1 = 0.0;
     int i = 0;
@@ -531,7 +531,8 @@ int rt_do_step(rt_instance *inst, double t, double h)
             rt_logf(inst, RT_ERROR, "evaluation of the state update failed");
             goto fail;
         }
-        memcpy(inst->x, next, (size_t)m->nx * sizeof(double));
+        if (m->nx > 0)
+            memcpy(inst->x, next, (size_t)m->nx * sizeof(double));
     }
     if (!all_finite(inst->x, m->nx)) {
         rt_logf(inst, RT_ERROR, "doStep: the state became non-finite at t = %g", t);
