@@ -614,6 +614,10 @@ def variant_functions(iface):
             functions = {}
             for which, same in (("f", ()), ("h", tuple(range(fns["h"].n_out())))):
                 fn = fns[which]
+                # where a guard fails the wrapper evaluates the original at the variant's
+                # states (equal up to signed zeros): the original must give the same
+                # outputs there too
+                zero_effect_variant(fn, (), _parameter_bounds(spec), same)
                 outs, guards = zero_effect_variant(fn, switches, _parameter_bounds(spec),
                                                    same)
                 variant = ca.Function(f"{fn.name()}z", fn.sx_in(),
@@ -918,9 +922,13 @@ def _zero_effects(iface, variant, base, offset):
 
     The test of the parameters runs once per parameter version (its result is memoized
     at ``offset`` doubles into the memo); the variants are used in step mode only (where
-    the runtime has checked the states finite)."""
-    tests = [f"p[{i}] == 0.0" for i in variant.switches] + \
-        [f"!(p[{i}] == 0.0 && signbit(p[{i}]))" for i in variant.others]
+    the runtime has checked the states finite) and without an input delay (the inputs are
+    then the finite values set)."""
+    # without an input delay: the runtime checks the inputs finite, but an interpolation
+    # between two finite inputs next to the largest double can round to an infinity
+    delay = [iface.parameter_index(iface.spec.delay)] if iface.spec.delay else []
+    tests = [f"p[{i}] == 0.0" for i in variant.switches + tuple(delay)] + \
+        [f"!(p[{i}] == 0.0 && signbit(p[{i}]))" for i in variant.others if i not in delay]
     lines = ["/* the effects the switches turn off cost nothing while they are all 0: the",
              " * variants of f and h without them give the same doubles (docs/fmus.md,",
              ' * "Zero-effect variants"); the other parameters must not be -0.0 there */',
