@@ -37,7 +37,14 @@ A continuous-time model's RK4 substep is also generated as one function
 with ``trig_near``'s formulas written in CasADi, operation for operation what the runtime
 computes with four calls of ``f``, without the wrapper's memo look-ups and copies between
 stages. The long equation functions are compiled twice on x86-64 GNU/Linux, for the
-baseline instruction set and for AVX (:data:`CLONES`); the loader picks one.
+baseline instruction set and for AVX (:data:`CLONES`); the loader picks one. CasADi's
+``fmax``/``fmin`` are inline on x86-64 glibc (:func:`inline_min_max`, the C library's
+doubles).
+
+A discrete-time model whose spec names ``switches`` (parameters that turn an effect off at
+0) also gets variants of ``f`` and ``h`` without those effects (:func:`zero_effect_variant`,
+:func:`variant_functions`), each shown by the generator to give the same doubles; the
+wrappers use them while every switch is 0 (``docs/fmus.md``, "Zero-effect variants").
 """
 
 import math
