@@ -91,6 +91,8 @@ typedef struct {
      * integrated with f instead (then nothing is written that the runtime keeps). */
     int (*substep)(struct rt_instance *, const double *x, const double *u, double dt,
                    double *k, double *x_next);
+    /* optional: fills the generated code's memos in the work array once, at rt_new */
+    void (*init_work)(struct rt_instance *);
 } rt_model;
 
 /* Everything that a FMU state must save is in rt_dyn: a fixed header and one block of
@@ -133,6 +135,8 @@ typedef struct rt_instance {
     /* bumped whenever the parameters may change, so that the generated code can keep
      * parameter-only terms from one call to the next */
     unsigned long p_version;
+    unsigned long noise_version;    /* p_version at which noise_on was decided (core.c) */
+    int noise_on;
     rt_dyn_header dyn;
     size_t n_block;         /* doubles in block */
     double *block;          /* x, u, p, y, w, history times, history inputs */
