@@ -30,7 +30,7 @@ The floor: ``model_us_per_step`` is the sum over the seven FMUs of each one step
 the inputs it saw in the loop (:class:`toolbox.bench.fmu_floor.Floor`, which checks that the
 replayed outputs equal the loop's traces), i.e. the FMUs' own code, which every master pays
 on one thread; ``model_us_per_step_2_threads`` is the larger of the two threads' sums under
-the kernel's split: two threads at best. The floor is timed in every repeat right after each
+the kernel's split: two threads at best. The floor is timed in every repeat between the kernel's runs and each
 peer, so that each peer's time is split, in the same conditions, into the FMUs' code and the
 peer's own work (``overhead_us_per_step``, median over the repeats), and ``ceiling_ratio``
 (median of peer / floor) and ``ceiling_ratio_2_threads`` (peer / the larger thread's sum)
@@ -165,9 +165,10 @@ def bench(repeats=5):
                     res = kernel.simulate(d, DURATION_S, **options[k])
                     runs[k].append(res)
                     kernel_walls[k, name].append(res.info["wall_s"])
-                walls[name].append(run())
+                # the floor between the kernels and the peer: next to both in time
                 floors[name].append(replay.time())
                 floor_seq.append(floors[name][-1])     # in the order of runs[k]
+                walls[name].append(run())
         agreement = _agreement(d, path, have_ecos, runs["kernel_1_thread"][0],
                                options["kernel_2_threads_always"])
     one = runs["kernel_1_thread"][0]
