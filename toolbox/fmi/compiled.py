@@ -139,22 +139,22 @@ class CFunction:
         self._lib = lib                       # keeps the shared object loaded
         self._f = getattr(lib, fn.name())
         n_arg, n_res, n_iw, n_w = _work_sizes(lib, fn.name())
-        dp = ctypes.POINTER(ctypes.c_double)
-        self._arg = (dp * n_arg)()
-        self._res = (dp * n_res)()
+        # the pointer tables hold plain addresses: an integer is stored in a c_void_p slot
+        # without building a ctypes pointer object per argument and call
+        self._arg = (ctypes.c_void_p * n_arg)()
+        self._res = (ctypes.c_void_p * n_res)()
         self._iw = (ctypes.c_longlong * n_iw)()
         self._w = (ctypes.c_double * n_w)()
         self._shapes = [fn.size_out(i) for i in range(fn.n_out())]
-        self._dp = dp
 
     def __call__(self, *args):
         ins = [np.ascontiguousarray(a, dtype=float) for a in args]
         for i, a in enumerate(ins):
-            self._arg[i] = a.ctypes.data_as(self._dp)
+            self._arg[i] = a.ctypes.data
         # column-major outputs: an (cols, rows) C-ordered array, returned transposed
         outs = [np.empty((c, r)) for r, c in self._shapes]
         for i, o in enumerate(outs):
-            self._res[i] = o.ctypes.data_as(self._dp)
+            self._res[i] = o.ctypes.data
         if self._f(self._arg, self._res, self._iw, self._w, 0) != 0:
             raise RuntimeError(f"compiled function {self._f.__name__} failed")
         return [o.T for o in outs]
