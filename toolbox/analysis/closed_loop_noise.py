@@ -543,12 +543,20 @@ def _compiled(functions, build=True):
     from toolbox.fmi.compiled import CFunction, shared_object
     from toolbox.resources import cache_dir
 
-    gen = ca.CodeGenerator("along.c", {"with_header": False})
-    for f in functions:
-        gen.add(f)
+    options = {"with_header": False}
+
+    def source():
+        gen = ca.CodeGenerator("along.c", options)
+        for f in functions:
+            gen.add(f)
+        return gen.dump()
+
+    # the cache is looked up by the serialized functions (CasADi's code generator makes the
+    # same C from the same functions, options and version), half the cost of generating it
+    key = "\0".join([ca.__version__, repr(options), *(f.serialize() for f in functions)])
     try:
-        built = shared_object("along", gen.dump(), cache_dir("cosim"), _CFLAGS, build=build,
-                              what="the step and Jacobians along the motion")
+        built = shared_object("along", source, cache_dir("cosim"), _CFLAGS, build=build,
+                              what="the step and Jacobians along the motion", key=key)
     except UserError:
         return None
     if built is None:

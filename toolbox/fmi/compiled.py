@@ -52,15 +52,17 @@ def cached_ok(library, digest):
         return False
 
 
-def shared_object(name, source, folder, flags, libs=("-lm",), what=None, build=True):
+def shared_object(name, source, folder, flags, libs=("-lm",), what=None, build=True,
+                  key=None):
     """The shared object compiled from the C text ``source``, built unless cached.
 
     Parameters
     ----------
     name : str
         Stem of the file name (``<name>-<hash>.so``).
-    source : str
-        The C translation unit.
+    source : str or callable
+        The C translation unit, or a function returning it (called only to build, when
+        ``key`` is given).
     folder : path
         Where the file and its record live (e.g. ``cache_dir("batch")``).
     flags : sequence of str
@@ -71,6 +73,10 @@ def shared_object(name, source, folder, flags, libs=("-lm",), what=None, build=T
         What is built, for the error message (default ``name``).
     build : bool, optional
         False: only a file already built is returned (None otherwise).
+    key : str, optional
+        Hashed instead of the source: a text that determines the source (e.g. the
+        serialized CasADi functions and CasADi's version), cheaper to make than the
+        generated code itself.
 
     Returns
     -------
@@ -88,13 +94,20 @@ def shared_object(name, source, folder, flags, libs=("-lm",), what=None, build=T
     t0 = time.perf_counter()
     cc = _compiler()
     command = [cc, *flags]
-    digest = _build_hash({"source.c": source}, [*command, *libs])
+    if key is None:
+        text = source() if callable(source) else source
+        hashed = {"source.c": text}
+    else:
+        text, hashed = None, {"key": key}
+    digest = _build_hash(hashed, [*command, *libs])
     library = Path(folder) / f"{name}-{digest[:16]}.so"
     if cached_ok(library, digest):
         return BuildResult(library, False, time.perf_counter() - t0)
     if not build:
         return None
-    data = _compile(source, command, libs, library, what or name)
+    if text is None:
+        text = source() if callable(source) else source
+    data = _compile(text, command, libs, library, what or name)
     with atomic_path(library) as tmp:
         tmp.write_bytes(data)
     write_text(_record_path(library), _comment(digest, data))
