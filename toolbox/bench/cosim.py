@@ -30,12 +30,13 @@ The floor: ``model_us_per_step`` is the sum over the seven FMUs of each one step
 the inputs it saw in the loop (:class:`toolbox.bench.fmu_floor.Floor`, which checks that the
 replayed outputs equal the loop's traces), i.e. the FMUs' own code, which every master pays
 on one thread; ``model_us_per_step_2_threads`` is the larger of the two threads' sums under
-the kernel's split: two threads at best. The floor is timed in every repeat between the kernel's runs and each
-peer, so that each peer's time is split, in the same conditions, into the FMUs' code and the
-peer's own work (``overhead_us_per_step``, median over the repeats), and ``ceiling_ratio``
-(median of peer / floor) and ``ceiling_ratio_2_threads`` (peer / the larger thread's sum)
-are the ratios a master with no work of its own would reach against that peer: the FMUs'
-code is in every master's time, so no master can beat them.
+the kernel's split: two threads at best. The floor is timed in every repeat between the
+kernel's runs and each peer, so that each peer's time is split, in the same conditions, into
+the FMUs' code and the peer's own work (``overhead_us_per_step``, median over the
+repeats), and ``ceiling_ratio`` (median of peer / floor) and ``ceiling_ratio_2_threads``
+(peer / the larger thread's sum) are the ratios a master with no work of its own would
+reach against that peer: the FMUs' code is in every master's time, so no master can beat
+them.
 """
 
 import contextlib

@@ -188,7 +188,8 @@ int tics_accumulate(long n, const double *x0, const double *u, const double *con
     double **res = malloc(sizeof *res * (size_t)(sz_res > 0 ? sz_res : 1));
     casadi_int *iw = malloc(sizeof *iw * (size_t)(sz_iw > 0 ? sz_iw : 1));
     double *w = malloc(sizeof *w * (size_t)(sz_w > 0 ? sz_w : 1));
-    double *xa = malloc(sizeof *xa * (NX > 0 ? NX : 1)), *xb = malloc(sizeof *xb * (NX > 0 ? NX : 1));
+    double *xa = malloc(sizeof *xa * (NX > 0 ? NX : 1));
+    double *xb = malloc(sizeof *xb * (NX > 0 ? NX : 1));
     int rc = !arg || !res || !iw || !w || !xa || !xb ? 2 : 0;
     if (!rc)
         memcpy(xa, x0, sizeof *xa * NX);
