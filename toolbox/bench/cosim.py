@@ -119,6 +119,11 @@ def _larger_thread(by_block, split):
     return max(sum(by_block[b] for b in lane) for lane in split)
 
 
+def _floor_for(by_block, split):
+    """The floor of a run on one thread (``split`` None) or on the two threads of ``split``."""
+    return _larger_thread(by_block, split) if split else sum(by_block.values())
+
+
 def _floor_summary(runs, n):
     """Median per FMU [us per step] over the floor's repeats (block -> wall seconds)."""
     by_block = {b: statistics.median(r[b] for r in runs) / n * 1e6 for b in runs[0]}
@@ -156,19 +161,16 @@ def bench(repeats=5):
         if "ecos_1_cpu" in peers:
             peers["ecos_1_cpu"]()           # load ecospy in the one-CPU process
         replay = fmu_floor.Floor(d, DURATION_S, f"{tmp}/floor")
-        walls = {name: [] for name in peers}
-        floors, floor_seq = {name: [] for name in peers}, []
-        kernel_walls = {(k, name): [] for k in KERNELS for name in peers}
+        # one entry per (repeat, peer), in the order of runs[k]: whose turn, the floor timed
+        # between the kernel's runs and the peer (next to both), the peer's time
+        order, floor_seq, walls = [], [], {name: [] for name in peers}
         for _ in range(repeats):
             loads.append(_load())
             for name, run in peers.items():
                 for k in KERNELS:
-                    res = kernel.simulate(d, DURATION_S, **options[k])
-                    runs[k].append(res)
-                    kernel_walls[k, name].append(res.info["wall_s"])
-                # the floor between the kernels and the peer: next to both in time
-                floors[name].append(replay.time())
-                floor_seq.append(floors[name][-1])     # in the order of runs[k]
+                    runs[k].append(kernel.simulate(d, DURATION_S, **options[k]))
+                order.append(name)
+                floor_seq.append(replay.time())
                 walls[name].append(run())
         agreement = _agreement(d, path, have_ecos, runs["kernel_1_thread"][0],
                                options["kernel_2_threads_always"])
@@ -197,24 +199,23 @@ def bench(repeats=5):
             "setup_s": statistics.median(r.info["setup_s"] for r in runs[k]),
             # against the floor of its own thread count, timed in the same repeat
             "overhead_us_per_step": statistics.median(
-                (r.info["wall_s"] - (_larger_thread(f, r.info["split"])
-                                     if r.info.get("split") and k != "kernel_1_thread"
-                                     else sum(f.values()))) / n * 1e6
+                (r.info["wall_s"] - _floor_for(f, r.info.get("split"))) / n * 1e6
                 for r, f in zip(runs[k], floor_seq)),
             "two_thread_steps": statistics.median(r.info["two_thread_steps"] / n
                                                   for r in runs[k]),
             "split": last.get("split"),
         }
     for name in peers:
+        floors = [f for who, f in zip(order, floor_seq) if who == name]
         med, spread = _summary(walls[name], n)
         result["peers"][name] = {
             "us_per_step": med, "us_per_step_range": spread,
             "overhead_us_per_step": statistics.median(
-                (w - sum(f.values())) / n * 1e6 for w, f in zip(walls[name], floors[name])),
+                (w - sum(f.values())) / n * 1e6 for w, f in zip(walls[name], floors)),
             "ceiling_ratio": statistics.median(
-                w / sum(f.values()) for w, f in zip(walls[name], floors[name])),
+                w / sum(f.values()) for w, f in zip(walls[name], floors)),
             "ceiling_ratio_2_threads": statistics.median(
-                w / _larger_thread(f, split) for w, f in zip(walls[name], floors[name]))
+                w / _larger_thread(f, split) for w, f in zip(walls[name], floors))
             if split else None,
             "ordering": "jacobi" if name in ("libcosim", "fmpy") else
             "jacobi-refresh, accumulated",
@@ -222,7 +223,8 @@ def bench(repeats=5):
         diff, where = agreement["ecos" if name == "ecos_1_cpu" else name]
         result["peers"][name].update(max_rel_difference=diff, worst_trace=where)
         for k in KERNELS:
-            ratios = [p / w for p, w in zip(walls[name], kernel_walls[k, name])]
+            mine = [r.info["wall_s"] for who, r in zip(order, runs[k]) if who == name]
+            ratios = [p / w for p, w in zip(walls[name], mine)]
             result["peers"][name][f"ratio_to_{k}"] = statistics.median(ratios)
             result["peers"][name][f"ratio_to_{k}_range"] = [min(ratios), max(ratios)]
     by_block = result["model_us_per_step_by_block"]

@@ -29,7 +29,7 @@ import numpy as np
 from toolbox.cosim import kernel
 from toolbox.cosim.master_fmpy import needed_outputs
 from toolbox.errors import UserError
-from toolbox.fmi.build import fmi_headers
+from toolbox.fmi.build import fmi_headers, run_compiler
 from toolbox.io import atomic_path
 from toolbox.resources import cache_dir, package_path
 
@@ -174,12 +174,9 @@ def _driver():
         flags = [f for f in CFLAGS if f not in ("-shared", "-fPIC")]
         path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(path) as tmp:
-            proc = subprocess.run([kernel._compiler(), *flags, "-DTICS_FLOOR_MAIN",
-                                   f"-I{fmi_headers()}", str(SOURCE), "-o", str(tmp), "-ldl"],
-                                  capture_output=True, text=True, check=False)
-            if proc.returncode != 0:
-                raise UserError(f"building the FMU floor driver failed: "
-                                f"{proc.stderr.strip()[:1500]}")
+            run_compiler([kernel._compiler(), *flags, "-DTICS_FLOOR_MAIN",
+                          f"-I{fmi_headers()}", str(SOURCE), "-o", str(tmp), "-ldl"],
+                         "building the FMU floor driver")
         path.chmod(0o755)
     return path
 

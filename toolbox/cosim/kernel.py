@@ -32,7 +32,6 @@ import ctypes
 import hashlib
 import os
 import shutil
-import subprocess
 import tempfile
 import time
 from pathlib import Path
@@ -44,7 +43,7 @@ from toolbox.cosim.blocks import communication_grid
 from toolbox.cosim.diagram import check_ordering
 from toolbox.cosim.master_fmpy import _results, check_sampling_periods, needed_outputs
 from toolbox.errors import UserError
-from toolbox.fmi.build import fmi_headers
+from toolbox.fmi.build import fmi_headers, run_compiler
 from toolbox.io import atomic_path
 from toolbox.resources import cache_dir, package_path
 
@@ -129,12 +128,8 @@ def _compile(path, sources, libs, what, flags=()):
     cc = _compiler()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
-        proc = subprocess.run([cc, *CFLAGS, *flags, f"-I{fmi_headers()}", *map(str, sources),
-                               "-o", str(tmp), *libs], capture_output=True, text=True,
-                              check=False)
-        if proc.returncode != 0:
-            msg = " | ".join(line for line in proc.stderr.splitlines() if line.strip())[:1500]
-            raise UserError(f"building {what} failed: {msg}")
+        run_compiler([cc, *CFLAGS, *flags, f"-I{fmi_headers()}", *map(str, sources), "-o",
+                      str(tmp), *libs], f"building {what}")
 
 
 def library_path():

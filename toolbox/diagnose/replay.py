@@ -48,7 +48,8 @@ def run_chunked(step, x0, inputs, *constants, chunk=CHUNK):
     Compiled where there is a C compiler (:func:`toolbox.fmi.compiled.accumulator`: one C
     loop over the samples, the step built once and cached), else ``chunk`` samples per
     call of CasADi's ``mapaccum``: the same operations in the same order, so the same bits
-    either way (tested), the compiled loop some ten times faster."""
+    either way (tested), the compiled loop 6-12x faster (docs/diagnosis.md, "Replay
+    modes")."""
     inputs = np.asarray(inputs, float)
     compiled = accumulator(step)
     if compiled is not None:
